@@ -1,0 +1,30 @@
+"""llt-jax: the paper's method as pure JAX.
+
+Markers on the shoes -> foot poses (`fit_feet`) -> features -> Lower Limb Transformer -> egocentric
+velocity and turn -> integrated trunk trajectory. Batching: geometry broadcasts over leading axes.
+"""
+
+from ._numerics import safe_arctan2 as safe_arctan2
+from ._numerics import safe_div as safe_div
+from ._numerics import safe_norm as safe_norm
+from ._numerics import safe_normalize as safe_normalize
+from ._numerics import wrap_angle as wrap_angle
+from ._rotations import floor_frame as floor_frame
+from ._rotations import invert_transform as invert_transform
+from ._rotations import make_transform as make_transform
+from ._rotations import matrix_from_rot6d as matrix_from_rot6d
+from ._rotations import planar_pose as planar_pose
+from ._rotations import rot6d_from_matrix as rot6d_from_matrix
+from ._rotations import rot_2d as rot_2d
+from ._rotations import rot_z as rot_z
+from ._rotations import rotation_angle as rotation_angle
+from ._rotations import rotation_between as rotation_between
+from ._rotations import se2_from_xy_yaw as se2_from_xy_yaw
+from ._rotations import so3_exp as so3_exp
+from ._rotations import transform_points as transform_points
+from ._rotations import yaw_of as yaw_of
+from ._trajectory import integrate_labels as integrate_labels
+from ._trajectory import labels_from_trajectory as labels_from_trajectory
+from ._trajectory import smooth_heading as smooth_heading
+
+__version__ = "0.1.0"

@@ -1,0 +1,1 @@
+"""Simulator, sessions, training, evaluation and the `llt` command line."""
