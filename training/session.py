@@ -1,0 +1,286 @@
+"""Session files: one recording (simulated or from motion capture) as a validated `.npz`.
+
+Format version 1 (notes/common.md, DESIGN.md "Data contracts"). T frames:
+
+| key | shape, dtype |
+|---|---|
+| format_version | () int32, = 1 |
+| fps | () float32 |
+| timestamps | (T,) float64, seconds |
+| markers | (T, 2, 3, 3) float32, camera frame, zeros where invisible |
+| marker_visible | (T, 2, 3) bool |
+| template | (2, 3, 3) float32, marker positions in each foot frame |
+| floor_normal_camera | (T, 3) float32, unit up vector in the camera frame |
+| intrinsics | (4,) float32 fx, fy, cx, cy |
+| image_size | (2,) int32 width, height |
+| depth_range | (2,) float32 metres |
+| T_waist_camera | (4, 4) float32 |
+| T_world_waist | (T, 4, 4) float32 |
+| T_world_foot | (T, 2, 4, 4) float32 |
+| labels | (T, 3) float32 (v_fwd, v_left, theta) |
+| label_valid | (T,) bool |
+| label_heading | () str, "raw" or "smoothed" |
+| segment | (T,) int8, 0 stand, 1 straight, 2 turn left, 3 turn right, 4 other |
+| subject | () str, JSON |
+| source | () str, JSON provenance |
+| legs_world (optional) | (T, 2, 3, 3) float32, hip, knee, ankle per leg |
+
+Other extra keys are kept as they are. Public API:
+
+- `save_session(path, arrays) -> pathlib.Path`: validates, then writes atomically (temporary file in
+  the same folder, then `os.replace`). Byte-identical output for identical arrays (fixed zip times).
+- `load_session(path) -> dict[str, np.ndarray]`: `np.load(allow_pickle=False)`, then validation.
+- `validate_session(arrays, name="<session>") -> None`: raises ValueError naming `name` and the key.
+- `build_session(motion, rig, template, rng, smoothing_window=0, source=None, noise=None) -> dict`:
+  a complete session dict from any Motion-like object (see `training.camera.observe`), labels from
+  `llt_jax.labels_from_trajectory` on the stored float32 `T_world_waist`.
+- `session_stats(session) -> dict`: minutes per segment class and per-foot visibility fractions.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import tempfile
+import zipfile
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from training.camera import CameraRig, ObservationNoise, PosesLike, observe
+
+FORMAT_VERSION = 1
+SEGMENT_NAMES = ("stand", "straight", "turn_left", "turn_right", "other")
+
+# key -> (shape with "T" for the frame count, dtype kind). Strings are 0-d unicode arrays.
+_SPEC: dict[str, tuple[tuple[int | str, ...], str]] = {
+    "format_version": ((), "int32"),
+    "fps": ((), "float32"),
+    "timestamps": (("T",), "float64"),
+    "markers": (("T", 2, 3, 3), "float32"),
+    "marker_visible": (("T", 2, 3), "bool"),
+    "template": ((2, 3, 3), "float32"),
+    "floor_normal_camera": (("T", 3), "float32"),
+    "intrinsics": ((4,), "float32"),
+    "image_size": ((2,), "int32"),
+    "depth_range": ((2,), "float32"),
+    "T_waist_camera": ((4, 4), "float32"),
+    "T_world_waist": (("T", 4, 4), "float32"),
+    "T_world_foot": (("T", 2, 4, 4), "float32"),
+    "labels": (("T", 3), "float32"),
+    "label_valid": (("T",), "bool"),
+    "label_heading": ((), "str"),
+    "segment": (("T",), "int8"),
+    "subject": ((), "str"),
+    "source": ((), "str"),
+}
+_OPTIONAL: dict[str, tuple[tuple[int | str, ...], str]] = {
+    "legs_world": (("T", 2, 3, 3), "float32"),
+}
+
+
+def _check_key(
+    name: str, key: str, value: np.ndarray, shape: tuple[int | str, ...], dtype: str, n: int
+) -> None:
+    expected = tuple(n if s == "T" else s for s in shape)
+    if dtype == "str":
+        if value.dtype.kind != "U" or value.shape != ():
+            raise ValueError(
+                f"{name}: key '{key}' must be a 0-d string, got dtype {value.dtype} shape {value.shape}"
+            )
+        return
+    if value.dtype != np.dtype(dtype):
+        raise ValueError(f"{name}: key '{key}' has dtype {value.dtype}, expected {dtype}")
+    if value.shape != expected:
+        shown = "(" + ", ".join(str(s) for s in shape) + ")"
+        raise ValueError(f"{name}: key '{key}' has shape {value.shape}, expected {shown} = {expected}")
+
+
+def validate_session(arrays: Mapping[str, Any], name: str = "<session>") -> None:
+    """Check keys, shapes, dtypes, version and basic content; raise ValueError naming `name` and the key."""
+    if "format_version" not in arrays:
+        raise ValueError(f"{name}: missing key 'format_version'")
+    version = np.asarray(arrays["format_version"])
+    if version.shape != () or version.dtype.kind not in "iu" or int(version) != FORMAT_VERSION:
+        raise ValueError(
+            f"{name}: key 'format_version' is {version!r}; this version of llt-jax reads format {FORMAT_VERSION}"
+        )
+    missing = [k for k in _SPEC if k not in arrays]
+    if missing:
+        raise ValueError(
+            f"{name}: missing key '{missing[0]}'" + (f" (and {missing[1:]})" if len(missing) > 1 else "")
+        )
+    timestamps = np.asarray(arrays["timestamps"])
+    if timestamps.ndim != 1:
+        raise ValueError(f"{name}: key 'timestamps' must be 1-d (T,), got shape {timestamps.shape}")
+    n = timestamps.shape[0]
+    for key, (shape, dtype) in _SPEC.items():
+        _check_key(name, key, np.asarray(arrays[key]), shape, dtype, n)
+    for key, (shape, dtype) in _OPTIONAL.items():
+        if key in arrays:
+            _check_key(name, key, np.asarray(arrays[key]), shape, dtype, n)
+    if not float(arrays["fps"]) > 0:
+        raise ValueError(f"{name}: key 'fps' must be positive, got {arrays['fps']}")
+    if n > 1 and not np.all(np.diff(timestamps) > 0):
+        raise ValueError(f"{name}: key 'timestamps' must increase strictly")
+    heading = str(arrays["label_heading"])
+    if heading not in ("raw", "smoothed"):
+        raise ValueError(f"{name}: key 'label_heading' is {heading!r}, expected 'raw' or 'smoothed'")
+    segment = np.asarray(arrays["segment"])
+    if n and (segment.min() < 0 or segment.max() >= len(SEGMENT_NAMES)):
+        raise ValueError(f"{name}: key 'segment' has values outside 0..{len(SEGMENT_NAMES) - 1}")
+    for key in ("subject", "source"):
+        try:
+            json.loads(str(arrays[key]))
+        except json.JSONDecodeError as err:
+            raise ValueError(f"{name}: key '{key}' is not valid JSON ({err})") from None
+    for key in ("markers", "floor_normal_camera", "T_world_waist", "T_world_foot", "labels"):
+        if not np.all(np.isfinite(np.asarray(arrays[key]))):
+            raise ValueError(f"{name}: key '{key}' contains NaN or infinite values")
+
+
+def save_session(path: str | os.PathLike, arrays: Mapping[str, Any]) -> pathlib.Path:
+    """Validate `arrays` and write them to `path` (.npz) atomically: a temporary file, then `os.replace`.
+
+    The zip members carry a fixed timestamp, so the same arrays always give the same bytes.
+    Returns the path written.
+    """
+    path = pathlib.Path(path)
+    validate_session(arrays, name=str(path))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh, zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            for key in sorted(arrays):
+                info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+                info.compress_type = zipfile.ZIP_DEFLATED
+                with zf.open(info, "w", force_zip64=True) as member:
+                    np.lib.format.write_array(member, np.asarray(arrays[key]), allow_pickle=False)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def load_session(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Read and validate a session file. Raises FileNotFoundError or ValueError naming the file and key."""
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such session file")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {key: data[key] for key in data.files}
+    except ValueError as err:  # object arrays need pickle
+        raise ValueError(f"{path}: cannot be read without pickle ({err})") from None
+    except (zipfile.BadZipFile, OSError, EOFError) as err:
+        raise ValueError(f"{path}: not a readable .npz session file ({err})") from None
+    validate_session(arrays, name=str(path))
+    return arrays
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def to_json(value: Any) -> str:
+    """Compact, key-sorted JSON (numpy scalars and arrays allowed), as stored in `subject` and `source`."""
+    if isinstance(value, str):
+        json.loads(value)  # already JSON: keep it, but it must parse
+        return value
+    return json.dumps(value, sort_keys=True, default=_json_default)
+
+
+def build_session(
+    motion: PosesLike,
+    rig: CameraRig,
+    template: np.ndarray,
+    rng: np.random.Generator,
+    smoothing_window: int = 0,
+    source: Mapping[str, Any] | str | None = None,
+    noise: ObservationNoise | None = None,
+) -> dict[str, np.ndarray]:
+    """A complete, validated session dict (format 1) from poses: camera observation plus ground truth.
+
+    Args:
+      motion: `training.simulator.Motion` or any object with `T_world_waist` (T, 4, 4), `T_world_foot`
+        (T, 2, 4, 4), `legs_world` (T, 2, 3, 3) or None, `segment` (T,) int, `fps`, `subject` (dict).
+      rig, template, rng, noise: as for `training.camera.observe`.
+      smoothing_window: 0 for raw-heading labels (the default); > 1 low-passes the heading over that many
+        frames (about one gait cycle, e.g. 28 at 25 fps); `label_heading` records which.
+      source: provenance (dict or JSON string), stored as JSON with `smoothing_window` added.
+    """
+    obs = observe(motion, template, rig, rng, noise)
+    fps = float(motion.fps)
+    T_world_waist = np.asarray(motion.T_world_waist, np.float32)
+    n = T_world_waist.shape[0]
+    labels, valid = _labels(T_world_waist, fps, smoothing_window)
+    provenance = json.loads(to_json(source)) if source is not None else {}
+    if not isinstance(provenance, dict):
+        provenance = {"source": provenance}
+    provenance["smoothing_window"] = int(smoothing_window)
+    session = {
+        "format_version": np.asarray(FORMAT_VERSION, np.int32),
+        "fps": np.asarray(fps, np.float32),
+        "timestamps": np.arange(n, dtype=np.float64) / fps,
+        "markers": obs.markers,
+        "marker_visible": obs.marker_visible,
+        "template": np.asarray(template, np.float32),
+        "floor_normal_camera": obs.floor_normal_camera,
+        "intrinsics": np.asarray(rig.intrinsics, np.float32),
+        "image_size": np.asarray(rig.image_size, np.int32),
+        "depth_range": np.asarray(rig.depth_range, np.float32),
+        "T_waist_camera": np.asarray(rig.T_waist_camera, np.float32),
+        "T_world_waist": T_world_waist,
+        "T_world_foot": np.asarray(motion.T_world_foot, np.float32),
+        "labels": labels,
+        "label_valid": valid,
+        "label_heading": np.asarray("smoothed" if smoothing_window > 1 else "raw"),
+        "segment": np.asarray(motion.segment, np.int8),
+        "subject": np.asarray(to_json(dict(motion.subject))),
+        "source": np.asarray(to_json(provenance)),
+    }
+    legs_world = getattr(motion, "legs_world", None)
+    if legs_world is not None:
+        session["legs_world"] = np.asarray(legs_world, np.float32)
+    validate_session(session, name="build_session")
+    return session
+
+
+def _labels(T_world_waist: np.ndarray, fps: float, smoothing_window: int) -> tuple[np.ndarray, np.ndarray]:
+    import jax.numpy as jnp
+
+    from llt_jax import labels_from_trajectory
+
+    labels, valid = labels_from_trajectory(jnp.asarray(T_world_waist), 1.0 / fps, smoothing_window)
+    return np.asarray(labels, np.float32), np.asarray(valid, bool)
+
+
+def session_stats(session: Mapping[str, np.ndarray]) -> dict[str, Any]:
+    """Minutes per segment class and, per foot, the fraction of frames with 3, 2 and fewer markers visible."""
+    fps = float(session["fps"])
+    segment = np.asarray(session["segment"])
+    counts = np.asarray(session["marker_visible"]).sum(axis=-1)  # (T, 2)
+    n = max(counts.shape[0], 1)
+    return {
+        "frames": int(segment.shape[0]),
+        "minutes": segment.shape[0] / fps / 60.0,
+        "minutes_per_segment": {
+            name: float(np.sum(segment == i) / fps / 60.0) for i, name in enumerate(SEGMENT_NAMES)
+        },
+        "visibility": {
+            foot: {
+                "3": float(np.sum(counts[:, f] == 3) / n),
+                "2": float(np.sum(counts[:, f] == 2) / n),
+                "fewer": float(np.sum(counts[:, f] < 2) / n),
+            }
+            for f, foot in enumerate(("left", "right"))
+        },
+    }
