@@ -9,8 +9,9 @@ capture (BVH import) both go through `observe`.
 Public API (signatures are kept stable; others build on them):
 
 - `CameraRig(intrinsics, image_size, depth_range, T_waist_camera)`: frozen dataclass, numpy arrays.
-  `CameraRig.default(pitch_down_deg=70.0, forward=0.10, height=0.0)` is the D435-like default
-  (640x480, 69 x 42 degree colour field of view, depth 0.2-3 m, 0.10 m in front of the pelvis);
+  `CameraRig.default(pitch_down_deg=85.0, forward=0.18, height=0.0)` is the D435-like default
+  (640x480, 69 x 42 degree colour field of view, depth 0.2-3 m, 0.10 m in front of the belt, which
+  is 0.18 m in front of the pelvis origin);
   `CameraRig.from_fov(h_fov_deg, v_fov_deg, ...)` builds other pinholes; `rig.project(p_camera)`.
 - `sample_rig(rng, base=None) -> CameraRig`: per-session jitter of mount pitch/roll/yaw (a few degrees),
   offset (centimetres) and intrinsics (about 1 %).
@@ -61,8 +62,8 @@ def _rot_z(a: float) -> np.ndarray:
 
 
 def mount_transform(
-    pitch_down_deg: float = 80.0,
-    forward: float = 0.10,
+    pitch_down_deg: float = 85.0,
+    forward: float = 0.18,
     lateral: float = 0.0,
     height: float = 0.0,
     roll_deg: float = 0.0,
@@ -121,12 +122,15 @@ class CameraRig:
         )
 
     @staticmethod
-    def default(pitch_down_deg: float = 80.0, forward: float = 0.10, height: float = 0.0) -> CameraRig:
+    def default(pitch_down_deg: float = 85.0, forward: float = 0.18, height: float = 0.0) -> CameraRig:
         """RealSense D435-like: 640x480, 69 x 42 degree colour field of view, depth 0.2-3 m.
 
         The issue fixes the field of view at the D435 colour sensor's 69 x 42 degrees; at 640x480 that
         means non-square pixels (fx 466, fy 625). Use `from_fov(55, 42)` for square ones.
-        The default 80 degree pitch keeps both standing feet (heels included) in view.
+        The mount: `forward` is measured from the waist frame's origin, the pelvis (hip-joint centre),
+        not from the belly: 0.10 m of suspension in front of the belt plus about 0.08 m from the hip
+        joints to the belt line. Pitched 85 degrees down, the standing feet's toe and lateral markers
+        are in view; the heels are seen only when the foot is ahead of the body (the paper, section 6).
         """
         return CameraRig.from_fov(T_waist_camera=mount_transform(pitch_down_deg, forward, 0.0, height))
 
@@ -150,8 +154,8 @@ class CameraRig:
 def sample_rig(
     rng: np.random.Generator,
     base: CameraRig | None = None,
-    pitch_down_deg: float = 80.0,
-    forward: float = 0.10,
+    pitch_down_deg: float = 85.0,
+    forward: float = 0.18,
 ) -> CameraRig:
     """A rig for one session: the mount and the intrinsics jittered around the default.
 
@@ -232,8 +236,8 @@ class ObservationNoise:
     global_burst_rate_hz: float = 0.03
     exposure_s: float = 0.010
     blur_free_px: float = 6.0
-    blur_scale_px: float = 40.0
-    blur_max_drop: float = 0.6
+    blur_scale_px: float = 80.0
+    blur_max_drop: float = 0.5
     pixel_sigma: float = 0.5
     depth_sigma_at_1m: float = 0.003
     depth_sigma_floor: float = 0.0005

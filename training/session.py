@@ -158,6 +158,7 @@ def save_session(path: str | os.PathLike, arrays: Mapping[str, Any]) -> pathlib.
                 info.compress_type = zipfile.ZIP_DEFLATED
                 with zf.open(info, "w", force_zip64=True) as member:
                     np.lib.format.write_array(member, np.asarray(arrays[key]), allow_pickle=False)
+        os.chmod(tmp, 0o644)  # mkstemp creates 0600; sessions are ordinary data files
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

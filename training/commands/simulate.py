@@ -1,0 +1,94 @@
+"""`llt simulate`: write simulated sessions (walker + waist camera) and a summary of what they contain."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+
+def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser(
+        "simulate",
+        help="generate simulated walking sessions (.npz) with a waist-camera view of the shoe markers",
+        description=(
+            "Generate sessions from the procedural walker observed by a simulated waist-mounted depth "
+            "camera (docs/simulator.md). Writes DIR/sim_<seed>_<i>.npz and DIR/summary.json (minutes per "
+            "segment class, per-foot fractions of frames with 3, 2 and fewer visible markers). "
+            "The same seed gives identical files."
+        ),
+    )
+    parser.add_argument("--out", required=True, help="output folder (created if missing)")
+    parser.add_argument("--minutes", type=float, required=True, help="total minutes of motion")
+    parser.add_argument("--seed", type=int, required=True, help="random seed")
+    parser.add_argument("--fps", type=float, default=25.0, help="frame rate (default 25)")
+    parser.add_argument(
+        "--sessions", type=int, default=None, help="number of sessions (default: one per 5 minutes)"
+    )
+    parser.add_argument(
+        "--smoothing-window",
+        type=int,
+        default=0,
+        help="label heading low-pass window in frames (0 = raw heading, the default; ~28 = one gait cycle)",
+    )
+    parser.set_defaults(func=run)
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import os
+    import pathlib
+    import tempfile
+
+    from tqdm import tqdm
+
+    from training.session import SEGMENT_NAMES, save_session, session_stats
+    from training.simulator import iter_sessions
+
+    if not args.minutes > 0:
+        raise ValueError(f"--minutes must be positive, got {args.minutes}")
+    if not args.fps > 0:
+        raise ValueError(f"--fps must be positive, got {args.fps}")
+    sessions = args.sessions if args.sessions is not None else max(1, math.ceil(args.minutes / 5.0))
+    if sessions < 1:
+        raise ValueError(f"--sessions must be >= 1, got {sessions}")
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    per_session = []
+    totals = dict.fromkeys(SEGMENT_NAMES, 0.0)
+    counts = {foot: {"3": 0.0, "2": 0.0, "fewer": 0.0} for foot in ("left", "right")}
+    frames = 0
+    stream = iter_sessions(args.minutes, args.seed, args.fps, sessions, args.smoothing_window)
+    for i, session in enumerate(tqdm(stream, total=sessions, desc="simulate", unit="session")):
+        path = save_session(out / f"sim_{args.seed}_{i:03d}.npz", session)
+        stats = session_stats(session)
+        per_session.append({"file": path.name, **stats})
+        for name, value in stats["minutes_per_segment"].items():
+            totals[name] += value
+        for foot, fractions in stats["visibility"].items():
+            for key, value in fractions.items():
+                counts[foot][key] += value * stats["frames"]
+        frames += stats["frames"]
+    summary = {
+        "seed": args.seed,
+        "fps": args.fps,
+        "sessions": sessions,
+        "minutes": frames / args.fps / 60.0,
+        "label_heading": "smoothed" if args.smoothing_window > 1 else "raw",
+        "minutes_per_segment": totals,
+        "visibility": {foot: {k: v / max(frames, 1) for k, v in c.items()} for foot, c in counts.items()},
+        "per_session": per_session,
+    }
+    fd, tmp = tempfile.mkstemp(prefix=".summary.", suffix=".tmp", dir=out)
+    with os.fdopen(fd, "w") as fh:
+        json.dump(summary, fh, indent=2)
+    os.chmod(tmp, 0o644)
+    os.replace(tmp, out / "summary.json")
+
+    print(f"wrote {sessions} sessions, {summary['minutes']:.1f} min at {args.fps:g} fps, to {out}")
+    print("minutes per segment: " + ", ".join(f"{k} {v:.2f}" for k, v in totals.items()))
+    for foot, fr in summary["visibility"].items():
+        print(f"{foot:5s} foot: 3 markers {fr['3']:.1%}, 2 markers {fr['2']:.1%}, fewer {fr['fewer']:.1%}")
+    print(f"summary: {out / 'summary.json'}")
+    return 0
