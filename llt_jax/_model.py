@@ -1,0 +1,330 @@
+"""The Lower Limb Transformer (paper §3.2.2, Figure 4; DESIGN.md, "The Lower Limb Transformer").
+
+Two streams, one per foot: the 9 features of each frame are embedded (features of invisible frames are
+zeroed first and a learned "visible" embedding is added), a temporal position encoding is added, and
+self-attention blocks run whose keys are masked where that foot is invisible. A stream whose foot is never
+visible in the window is zeroed explicitly (a fully masked attention row would otherwise come out as the
+mean of all frames). Both streams are concatenated per frame, pass a fusion self-attention block, then an
+MLP and a linear head give `(v_fwd, v_left, theta)` for every frame.
+
+Batching: the module is written for leading batch axes `(..., N, 2, 9)`; the pure `apply_fn` from
+`load_model` / `make_apply` can be `jit`ted, `vmap`ped and differentiated by any JAX code.
+
+The two per-foot streams have their own weights (paper: "two Transformer blocks ... respectively") but are
+computed together: every per-foot weight carries a leading axis of 2 and is applied with one einsum, which
+is about twice as fast on CPU as two separate streams.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import pathlib
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import nnx
+from jax import Array
+
+N_FEATURES = 9
+DEFAULT_CHECKPOINT = pathlib.Path(__file__).resolve().parent / "checkpoints" / "default"
+
+
+@dataclasses.dataclass(frozen=True)
+class LLTConfig:
+    """Sizes of the Lower Limb Transformer (the paper gives none; defaults chosen by measurement).
+
+    The head predicts normalised outputs that are multiplied by `label_scale` (m/s, m/s, rad per frame), so
+    that the three outputs, and their losses, are of order one.
+    """
+
+    window: int = 50
+    """N, frames per window (paper §3.2.3)."""
+    d_foot: int = 64
+    """Width of each per-foot stream."""
+    foot_layers: int = 2
+    """Masked self-attention blocks per foot."""
+    fusion_layers: int = 1
+    """Self-attention blocks over the concatenated streams (width 2 * d_foot)."""
+    heads: int = 4
+    ffn_factor: int = 2
+    """Feed-forward width = ffn_factor * block width."""
+    mlp_hidden: int = 128
+    label_scale: tuple[float, float, float] = (1.0, 1.0, 0.05)
+
+    def __post_init__(self):
+        if self.d_foot % self.heads:
+            raise ValueError(f"LLTConfig: d_foot={self.d_foot} must be a multiple of heads={self.heads}")
+        if self.window < 1 or self.foot_layers < 1 or self.fusion_layers < 0:
+            raise ValueError(f"LLTConfig: invalid sizes {self}")
+        object.__setattr__(self, "label_scale", tuple(float(s) for s in self.label_scale))
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> LLTConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"LLTConfig: unknown keys {sorted(unknown)}")
+        return cls(**d)
+
+
+def _lift(a: Array, ndim: int) -> Array:
+    """Add leading axes to `a` up to `ndim` (explicit broadcasting; the tests raise on rank promotion)."""
+    return jnp.reshape(a, (1,) * (ndim - a.ndim) + a.shape)
+
+
+def _masked_attention(q: Array, k: Array, v: Array, key_mask: Array | None) -> Array:
+    """Scaled dot-product attention. q, k, v: (..., N, H, Dh); key_mask: (..., N) bool or None.
+
+    Logits are filled with `finfo.min` (never -inf, which gives NaN for a fully masked row) and the
+    softmax runs in float32 (STYLE.md, "Numerics").
+    """
+    logits = jnp.einsum("...qhd,...khd->...hqk", q, k).astype(jnp.float32) / np.sqrt(q.shape[-1])
+    if key_mask is not None:
+        logits = jnp.where(key_mask[..., None, None, :], logits, jnp.finfo(jnp.float32).min)
+    weights = jax.nn.softmax(logits, axis=-1).astype(v.dtype)
+    return jnp.einsum("...hqk,...khd->...qhd", weights, v)
+
+
+class StackedLinear(nnx.Module):
+    """`streams` independent linear maps applied to the stream axis -2: (..., S, d_in) -> (..., S, d_out)."""
+
+    def __init__(self, streams: int, d_in: int, d_out: int, *, rngs: nnx.Rngs):
+        init = nnx.initializers.lecun_normal(in_axis=-2, out_axis=-1, batch_axis=(0,))
+        self.kernel = nnx.Param(init(rngs.params(), (streams, d_in, d_out), jnp.float32))
+        self.bias = nnx.Param(jnp.zeros((streams, d_out), jnp.float32))
+
+    def __call__(self, x: Array) -> Array:
+        return jnp.einsum("...si,sio->...so", x, self.kernel[...]) + _lift(self.bias[...], x.ndim)
+
+
+class StackedLayerNorm(nnx.Module):
+    def __init__(self, streams: int, d: int):
+        self.scale = nnx.Param(jnp.ones((streams, d), jnp.float32))
+        self.bias = nnx.Param(jnp.zeros((streams, d), jnp.float32))
+
+    def __call__(self, x: Array) -> Array:
+        mean = jnp.mean(x, axis=-1, keepdims=True)
+        var = jnp.mean(jnp.square(x - mean), axis=-1, keepdims=True)
+        return (x - mean) * jax.lax.rsqrt(var + 1e-6) * _lift(self.scale[...], x.ndim) + _lift(
+            self.bias[...], x.ndim
+        )
+
+
+class Block(nnx.Module):
+    """Pre-norm transformer block over time for S parallel streams: (..., N, S, d) -> (..., N, S, d)."""
+
+    def __init__(self, streams: int, d: int, heads: int, ffn_factor: int, *, rngs: nnx.Rngs):
+        self.heads = heads
+        self.norm1 = StackedLayerNorm(streams, d)
+        self.qkv = StackedLinear(streams, d, 3 * d, rngs=rngs)
+        self.out = StackedLinear(streams, d, d, rngs=rngs)
+        self.norm2 = StackedLayerNorm(streams, d)
+        self.ffn_in = StackedLinear(streams, d, ffn_factor * d, rngs=rngs)
+        self.ffn_out = StackedLinear(streams, ffn_factor * d, d, rngs=rngs)
+
+    def __call__(self, x: Array, key_mask: Array | None) -> Array:
+        """key_mask: (..., N, S) bool (True = attend to this frame) or None."""
+        *lead, n, s, d = x.shape
+        qkv = self.qkv(self.norm1(x)).reshape(*lead, n, s, 3, self.heads, d // self.heads)
+        # Streams become a batch axis of the attention: (..., S, N, H, Dh).
+        q, k, v = (jnp.moveaxis(qkv[..., i, :, :], -4, -3) for i in range(3))
+        mask = None if key_mask is None else jnp.moveaxis(key_mask, -1, -2)
+        y = _masked_attention(q, k, v, mask)
+        y = jnp.moveaxis(y, -3, -4).reshape(*lead, n, s, d)
+        x = x + self.out(y)
+        return x + self.ffn_out(jax.nn.gelu(self.ffn_in(self.norm2(x))))
+
+
+def _sinusoid(n: int, d: int) -> np.ndarray:
+    """Fixed temporal position encoding (Vaswani et al. 2017), (n, d)."""
+    pos = np.arange(n)[:, None]
+    freq = np.exp(-np.log(10000.0) * np.arange(0, d, 2) / d)[None, :]
+    enc = np.zeros((n, d), np.float32)
+    enc[:, 0::2] = np.sin(pos * freq)
+    enc[:, 1::2] = np.cos(pos * freq)
+    return enc
+
+
+class LowerLimbTransformer(nnx.Module):
+    """features (..., N, 2, 9), visible (..., N, 2) bool -> (..., N, 3) = (v_fwd m/s, v_left m/s, theta rad)."""
+
+    def __init__(self, config: LLTConfig, *, rngs: nnx.Rngs):
+        c = config
+        self.config = c
+        self.embed = StackedLinear(2, N_FEATURES, c.d_foot, rngs=rngs)
+        self.visible_embed = nnx.Param(jnp.zeros((2, c.d_foot), jnp.float32))
+        self.position = nnx.Param(jnp.asarray(_sinusoid(c.window, c.d_foot)))
+        self.foot_blocks = nnx.List(
+            [Block(2, c.d_foot, c.heads, c.ffn_factor, rngs=rngs) for _ in range(c.foot_layers)]
+        )
+        self.foot_norm = StackedLayerNorm(2, c.d_foot)
+        d = 2 * c.d_foot
+        self.fusion_blocks = nnx.List(
+            [Block(1, d, c.heads, c.ffn_factor, rngs=rngs) for _ in range(c.fusion_layers)]
+        )
+        self.fusion_norm = StackedLayerNorm(1, d)
+        self.mlp = StackedLinear(1, d, c.mlp_hidden, rngs=rngs)
+        self.head = StackedLinear(1, c.mlp_hidden, 3, rngs=rngs)
+
+    def __call__(self, features: Array, visible: Array) -> Array:
+        c = self.config
+        assert features.shape[-3:] == (c.window, 2, N_FEATURES), features.shape
+        assert visible.shape == features.shape[:-1], (visible.shape, features.shape)
+        visible = visible.astype(bool)
+        vis = visible[..., None].astype(jnp.float32)
+        # Zero invisible frames' features so that nothing downstream can depend on them.
+        x = jnp.where(visible[..., None], features.astype(jnp.float32), 0.0)
+        x = self.embed(x)
+        x = x + vis * _lift(self.visible_embed[...], x.ndim) + _lift(self.position[...][:, None, :], x.ndim)
+        for block in self.foot_blocks:
+            x = block(x, visible)
+        x = self.foot_norm(x)
+        # A foot never visible in the window: its stream carries no information; zero it explicitly.
+        seen = jnp.any(visible, axis=-2, keepdims=True)[..., None]
+        x = jnp.where(seen, x, 0.0)
+        *lead, n, s, d = x.shape
+        z = x.reshape(*lead, n, 1, s * d)
+        for block in self.fusion_blocks:
+            z = block(z, None)
+        z = self.fusion_norm(z)
+        y = self.head(jax.nn.gelu(self.mlp(z)))[..., 0, :]
+        return y * _lift(jnp.asarray(c.label_scale, jnp.float32), y.ndim)
+
+
+ApplyFn = Callable[[Any, Array, Array], Array]
+
+
+def init_model(config: LLTConfig, key: Array) -> tuple[ApplyFn, Any]:
+    """A fresh model as `(apply_fn, params)`; `params` is a pure nested dict of arrays."""
+    graphdef, _ = abstract_params(config)
+    return make_apply(graphdef), _init_params(config, key)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _init_params(config: LLTConfig, key: Array) -> Any:
+    # Jitted: eager initialisation dispatches hundreds of small ops, which is slow on a busy CPU.
+    return nnx.to_pure_dict(nnx.state(LowerLimbTransformer(config, rngs=nnx.Rngs(params=key))))
+
+
+def make_apply(graphdef: nnx.GraphDef) -> ApplyFn:
+    """The pure inference function of a split module: `apply_fn(params, features, visible)`."""
+
+    def apply_fn(params: Any, features: Array, visible: Array) -> Array:
+        return nnx.merge(graphdef, nnx.State(params))(features, visible)
+
+    return apply_fn
+
+
+def abstract_params(config: LLTConfig) -> tuple[nnx.GraphDef, Any]:
+    """Graph and params shapes (`jax.ShapeDtypeStruct`s) of a model of `config`, without computing weights."""
+    graphdef, state = nnx.split(nnx.eval_shape(lambda: LowerLimbTransformer(config, rngs=nnx.Rngs(params=0))))
+    return graphdef, nnx.to_pure_dict(state)
+
+
+def count_params(params: Any) -> int:
+    return int(sum(np.size(p) for p in jax.tree_util.tree_leaves(params)))
+
+
+def load_model(checkpoint: str | pathlib.Path | None = None) -> tuple[ApplyFn, Any, LLTConfig]:
+    """`(apply_fn, params, config)` of a trained model; the shipped one when `checkpoint` is None.
+
+    `checkpoint` is a directory written by `llt train` (its latest step is used) or a single step
+    directory. `apply_fn(params, features (..., N, 2, 9), visible (..., N, 2)) -> (..., N, 3)` is pure:
+    `jax.jit(apply_fn)` it once and call that.
+    """
+    path = DEFAULT_CHECKPOINT if checkpoint is None else pathlib.Path(checkpoint)
+    config, params = restore_params(path)
+    graphdef, _ = abstract_params(config)
+    return make_apply(graphdef), params, config
+
+
+# --- Checkpoints -------------------------------------------------------------------------------------------
+# A checkpoint directory is an Orbax `CheckpointManager` directory (written by `training/train.py`); every
+# step holds the items `params`, `opt_state` and `meta` (JSON: model config, checksums, trainer state).
+# Orbax returns silently wrong values for overwritten bytes, so `meta` stores a SHA-256 of every array item
+# and reading checks it.
+
+CHECKPOINT_FORMAT = 1
+
+
+def tree_checksum(tree: Any) -> str:
+    """SHA-256 over the leaves of a pytree (paths, shapes, dtypes and bytes), in a fixed order."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    for path, leaf in jax.tree_util.tree_flatten_with_path(tree)[0]:
+        a = np.ascontiguousarray(np.asarray(leaf))
+        digest.update(f"{jax.tree_util.keystr(path)}|{a.dtype.str}|{a.shape}|".encode())
+        digest.update(a.tobytes())
+    return digest.hexdigest()
+
+
+def _checkpoint_step(path: pathlib.Path) -> tuple[pathlib.Path, int | None]:
+    """(manager directory, step or None for latest) of a checkpoint directory or one of its step dirs."""
+    if not path.exists():
+        raise FileNotFoundError(f"checkpoint directory {path} does not exist")
+    if (path / "meta").is_dir() and path.name.isdigit():
+        return path.parent, int(path.name)
+    return path, None
+
+
+def read_checkpoint_meta(directory: str | pathlib.Path, step: int | None = None) -> tuple[int, dict]:
+    """(step, meta dict) of the given or latest step of a checkpoint directory."""
+    import orbax.checkpoint as ocp
+
+    directory = pathlib.Path(directory).resolve()
+    with ocp.CheckpointManager(directory, options=ocp.CheckpointManagerOptions(read_only=True)) as mngr:
+        step = mngr.latest_step() if step is None else step
+        if step is None:
+            raise FileNotFoundError(f"no checkpoint found in {directory}")
+        try:
+            meta = mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta
+        except Exception as err:  # orbax raises many kinds; name the directory instead
+            raise ValueError(
+                f"checkpoint {directory / str(step)} is damaged: cannot read meta ({err})"
+            ) from err
+    if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT or "model_config" not in meta:
+        raise ValueError(f"checkpoint {directory / str(step)}: meta is not an llt-jax checkpoint (format 1)")
+    return step, meta
+
+
+def restore_items(directory: str | pathlib.Path, step: int, abstract: dict[str, Any], meta: dict) -> dict:
+    """Restore the array items named in `abstract` (name -> pytree of ShapeDtypeStruct) and check their
+    checksums against `meta`; errors name the step directory and what is wrong."""
+    import orbax.checkpoint as ocp
+
+    directory = pathlib.Path(directory).resolve()
+    where = directory / str(step)
+    args = {name: ocp.args.StandardRestore(tree) for name, tree in abstract.items()}
+    with ocp.CheckpointManager(directory, options=ocp.CheckpointManagerOptions(read_only=True)) as mngr:
+        try:
+            restored = mngr.restore(step, args=ocp.args.Composite(**args))
+        except Exception as err:
+            raise ValueError(f"checkpoint {where} is damaged or from another model config: {err}") from err
+    out = {}
+    for name in abstract:
+        expected = meta.get("checksums", {}).get(name)
+        if expected is None:
+            raise ValueError(f"checkpoint {where}: meta has no checksum for item {name!r}")
+        if tree_checksum(restored[name]) != expected:
+            raise ValueError(f"checkpoint {where} is damaged: checksum of {name!r} does not match its meta")
+        out[name] = restored[name]
+    return out
+
+
+def restore_params(path: str | pathlib.Path) -> tuple[LLTConfig, Any]:
+    """(config, params) of the latest (or the named) step of a checkpoint directory."""
+    directory, step = _checkpoint_step(pathlib.Path(path))
+    step, meta = read_checkpoint_meta(directory, step)
+    config = LLTConfig.from_dict(meta["model_config"])
+    _, abstract = abstract_params(config)
+    params = restore_items(directory, step, {"params": abstract}, meta)["params"]
+    return config, params

@@ -1,0 +1,170 @@
+"""Windows, augmentation and losses of the trainer (issue 5), on small synthetic sessions.
+
+`synthetic_session` builds a session whose feet swing periodically under a waist that walks with a
+known speed and turn rate, so its labels are exact; other test files import it from here.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import llt_jax
+from training.losses import drift_loss, llt_loss
+
+# Jitted once per signature: eager dispatch of the many small ops is far slower than compiling.
+llt_loss = jax.jit(llt_loss, static_argnums=(4, 5, 6))
+drift_loss = jax.jit(drift_loss, static_argnums=(4, 5))
+from training.windows import AugmentConfig, augment, features_of, frames_from_sessions, gather, window_starts
+
+TEMPLATE = np.array(
+    [
+        [[0.15, 0.0, 0.05], [0.05, 0.05, 0.03], [-0.05, 0.0, 0.05]],  # left: lateral marker on +y
+        [[0.15, 0.0, 0.05], [0.05, -0.05, 0.03], [-0.05, 0.0, 0.05]],  # right: lateral marker on -y
+    ],
+    np.float32,
+)
+
+
+def _pose(R, t):
+    T = np.zeros(R.shape[:-2] + (4, 4))
+    T[..., :3, :3], T[..., :3, 3], T[..., 3, 3] = R, t, 1.0
+    return T
+
+
+def _rz(a):
+    c, s = np.cos(a), np.sin(a)
+    z, o = np.zeros_like(a), np.ones_like(a)
+    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
+
+
+def synthetic_session(seed: int = 0, frames: int = 300, fps: float = 30.0, hide: float = 0.05) -> dict:
+    """A walking session with known labels: piecewise-constant speed and turn rate, feet swinging."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(frames) / fps
+    pieces = np.repeat(rng.integers(0, 4, size=frames // 60 + 1), 60)[
+        :frames
+    ]  # 0 stand, 1 straight, 2/3 turn
+    speed = np.where(pieces == 0, 0.0, rng.uniform(0.8, 1.4)) * np.ones(frames)
+    omega = np.select([pieces == 2, pieces == 3], [0.6, -0.6], 0.0)
+    speed = np.convolve(np.pad(speed, 7, mode="edge"), np.ones(15) / 15, mode="valid")  # smooth changes
+    omega = np.convolve(np.pad(omega, 7, mode="edge"), np.ones(15) / 15, mode="valid")
+    yaw = np.concatenate([[0.0], np.cumsum(omega[:-1] / fps)])
+    vel = speed[:, None] * np.stack([np.cos(yaw), np.sin(yaw)], -1)
+    xy = np.concatenate([[[0.0, 0.0]], np.cumsum(vel[:-1] / fps, axis=0)])
+    T_world_waist = _pose(_rz(yaw), np.concatenate([xy, np.full((frames, 1), 0.95)], -1))
+    phase = 2 * np.pi * np.cumsum(np.where(speed > 0.05, 0.9, 0.0)) / fps
+    feet = []
+    for i, side in enumerate((1.0, -1.0)):
+        ph = phase + i * np.pi
+        p = np.stack(
+            [0.25 * speed * np.sin(ph), side * 0.1 + 0.05 * omega, -0.87 + 0.04 * np.maximum(np.cos(ph), 0)],
+            -1,
+        )
+        feet.append(_pose(_rz(0.3 * omega * np.sin(ph)), p))
+    T_waist_foot = np.stack(feet, 1)  # (T, 2, 4, 4)
+    pitch = np.deg2rad(60.0)  # optical axis pitched down from forward
+    z_cam = np.array([np.cos(pitch), 0.0, -np.sin(pitch)])
+    x_cam = np.array([0.0, -1.0, 0.0])
+    R_waist_camera = np.stack([x_cam, np.cross(z_cam, x_cam), z_cam], -1)
+    T_waist_camera = _pose(R_waist_camera, np.array([0.10, 0.0, 0.0]))
+    T_camera_foot = np.linalg.inv(T_waist_camera) @ T_waist_foot
+    markers = (
+        np.einsum("tfij,fmj->tfmi", T_camera_foot[..., :3, :3], TEMPLATE) + T_camera_foot[:, :, None, :3, 3]
+    )
+    visible = rng.uniform(size=(frames, 2, 3)) >= hide
+    labels, valid = llt_jax.labels_from_trajectory(T_world_waist, 1.0 / fps)
+    return {
+        "fps": np.float32(fps),
+        "timestamps": t,
+        "markers": markers.astype(np.float32),
+        "marker_visible": visible,
+        "template": TEMPLATE,
+        "floor_normal_camera": np.broadcast_to(
+            R_waist_camera.T @ np.array([0.0, 0.0, 1.0]), (frames, 3)
+        ).astype(np.float32),
+        "labels": np.asarray(labels, np.float32),
+        "label_valid": np.asarray(valid),
+        "segment": pieces.astype(np.int8),
+        "T_world_waist": T_world_waist.astype(np.float32),
+    }
+
+
+def test_windows_stay_inside_sessions():
+    sessions = [synthetic_session(0, 120), synthetic_session(1, 75)]
+    frames = frames_from_sessions(sessions, ["a", "b"])
+    starts = window_starts(frames, 50, 10)
+    # 120 frames: starts 0..70 (8 windows); 75 frames: starts 120, 130, 140 (3 windows).
+    np.testing.assert_array_equal(starts, np.r_[np.arange(0, 71, 10), 120, 130, 140])
+    batch = gather(frames, starts[-1:], 50)
+    np.testing.assert_array_equal(batch["labels"][0], sessions[1]["labels"][20:70])
+    assert batch["markers"].shape == (1, 50, 2, 3, 3)
+    np.testing.assert_allclose(batch["dt"], 1.0 / 30.0, rtol=1e-6)
+    with pytest.raises(ValueError, match="stride"):
+        window_starts(frames, 50, 0)
+
+
+def test_features_of_synthetic_markers_are_rigid_fits():
+    s = synthetic_session(0, 60, hide=0.0)
+    feats, vis = jax.jit(features_of)(
+        {k: jnp.asarray(s[k]) for k in ("markers", "marker_visible", "template", "floor_normal_camera")}
+    )
+    assert feats.shape == (60, 2, 9) and bool(jnp.all(vis))
+    # Feet stay about 0.87 m below the waist: in the camera's floor frame z is near -0.87.
+    np.testing.assert_allclose(np.asarray(feats[..., 2]), -0.87, atol=0.06)
+
+
+def test_augment_hides_markers_and_adds_noise():
+    s = synthetic_session(0, 50, hide=0.0)
+    batch = {k: jnp.asarray(np.repeat(s[k][None], 64, 0)) for k in ("markers", "marker_visible")}
+    cfg = AugmentConfig(marker_noise_m=0.01, marker_drop=0.1, foot_burst=1.0, max_burst=10)
+    aug = jax.jit(augment, static_argnums=2)
+    out = aug(jax.random.key(0), batch, cfg)
+    hidden = 1.0 - float(jnp.mean(out["marker_visible"]))
+    assert 0.1 < hidden < 0.35  # 10 % single drops plus a burst of 1..10 of 50 frames per foot
+    noise = np.asarray(out["markers"] - batch["markers"])
+    assert 0.008 < noise.std() < 0.012
+    off = aug(jax.random.key(0), batch, AugmentConfig(0.0, 0.0, 0.0, 1))
+    np.testing.assert_array_equal(np.asarray(off["marker_visible"]), np.asarray(batch["marker_visible"]))
+
+
+def test_loss_is_masked_and_zero_at_the_labels():
+    rng = np.random.default_rng(0)
+    labels = jnp.asarray(rng.normal(size=(3, 50, 3)), jnp.float32)
+    valid = jnp.asarray(rng.uniform(size=(3, 50)) > 0.2)
+    dt = jnp.full((3, 50), 1 / 30, jnp.float32)
+    scale = (1.0, 1.0, 0.05)
+    terms = llt_loss(labels, labels, valid, dt, scale, 1.0, 1.0)
+    assert float(terms.total) < 1e-12  # the two integrations may round differently
+    # Errors on invalid frames do not count.
+    pred = labels.at[..., 0].add(jnp.where(valid, 0.0, 5.0))
+    assert float(llt_loss(pred, labels, valid, dt, scale, 1.0, 1.0).total) < 1e-12
+    # A velocity error of 0.1 m/s on one axis everywhere: L_v = mean over (fwd, left) = 0.005.
+    terms = llt_loss(labels.at[..., 0].add(0.1), labels, valid, dt, scale)
+    np.testing.assert_allclose(float(terms.velocity), 0.005, rtol=1e-5)
+
+
+def test_drift_loss_counts_integrated_error_and_has_exact_gradient():
+    rng = np.random.default_rng(1)
+    labels = jnp.asarray(rng.normal(scale=0.05, size=(2, 27, 3)) + np.array([1.0, 0.0, 0.0]), jnp.float64)
+    valid = jnp.ones((2, 27), bool)
+    dt = jnp.full((2, 27), 1 / 30)
+    scale = (1.0, 1.0, 0.05)
+    # A constant forward-speed bias b gives a position error of b * elapsed time; with our normalisation
+    # (divide by the sub-window's duration) the 1-frame term is exactly b^2.
+    b = 0.1
+    straight = labels.at[..., 2].set(0.0)  # no turn, so the position errors of all steps add up in line
+    d1 = drift_loss(straight.at[..., 0].add(b), straight, valid, dt, scale, subwindows=(1,))
+    # subwindows (1,) plus the whole window (27): 1-frame term b^2; whole-window term mean_k (b k dt)^2 / (27 dt)^2.
+    whole = np.mean((b * np.arange(1, 28) / 27) ** 2)
+    np.testing.assert_allclose(float(d1), (b**2 + whole) / 2, rtol=1e-6)
+    # Gradient through the integration matches central finite differences.
+    pred = labels + jnp.asarray(rng.normal(scale=0.02, size=labels.shape))
+    f = lambda p: drift_loss(p, labels, valid, dt, scale)
+    g = jax.jit(jax.grad(f))(pred)
+    direction = jnp.asarray(rng.normal(size=labels.shape))
+    eps = 1e-6
+    fd = (f(pred + eps * direction) - f(pred - eps * direction)) / (2 * eps)
+    np.testing.assert_allclose(float(jnp.sum(g * direction)), float(fd), rtol=1e-5)
