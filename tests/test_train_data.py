@@ -13,11 +13,11 @@ import pytest
 
 import llt_jax
 from training.losses import drift_loss, llt_loss
+from training.windows import AugmentConfig, augment, features_of, frames_from_sessions, gather, window_starts
 
 # Jitted once per signature: eager dispatch of the many small ops is far slower than compiling.
 llt_loss = jax.jit(llt_loss, static_argnums=(4, 5, 6))
 drift_loss = jax.jit(drift_loss, static_argnums=(4, 5))
-from training.windows import AugmentConfig, augment, features_of, frames_from_sessions, gather, window_starts
 
 TEMPLATE = np.array(
     [
