@@ -256,12 +256,17 @@ def build_session(
 
 
 def _labels(T_world_waist: np.ndarray, fps: float, smoothing_window: int) -> tuple[np.ndarray, np.ndarray]:
+    import jax
     import jax.numpy as jnp
 
     from llt_jax import labels_from_trajectory
 
-    labels, valid = labels_from_trajectory(jnp.asarray(T_world_waist), 1.0 / fps, smoothing_window)
-    return np.asarray(labels, np.float32), np.asarray(valid, bool)
+    # Labels of the stored float32 poses, computed in float64 and rounded once: integrating them back
+    # then reproduces the stored trajectory to well below a millimetre over many minutes.
+    with jax.enable_x64(True):
+        poses = jnp.asarray(T_world_waist.astype(np.float64))
+        labels, valid = labels_from_trajectory(poses, 1.0 / fps, smoothing_window)
+        return np.asarray(labels, np.float32), np.asarray(valid, bool)
 
 
 def session_stats(session: Mapping[str, np.ndarray]) -> dict[str, Any]:

@@ -33,6 +33,9 @@ import numpy as np
 
 SIMULATOR_VERSION = 1
 STAND, STRAIGHT, TURN_LEFT, TURN_RIGHT, OTHER = 0, 1, 2, 3, 4
+# Sole points of the rigid shoe, as fractions of the shoe length ahead of the ankle joint (on the floor
+# when flat): the heel rocker turns about the back of the heel, the toe rocker about the toe tip.
+HEEL_X, TOE_X = -0.25, 0.75
 
 
 class Motion(NamedTuple):
@@ -68,10 +71,10 @@ def sample_subject(rng: np.random.Generator) -> dict[str, Any]:
     degrees peak to peak per stride, foot pitch +18 degrees at heel strike and -40 at toe off.
     """
     height = float(rng.uniform(1.55, 1.92))
-    leg = 0.44 * height * float(rng.uniform(0.97, 1.03))  # hip joint to ankle joint
+    leg = 0.475 * height * float(rng.uniform(0.97, 1.03))  # hip joint to ankle joint
     thigh_fraction = float(rng.uniform(0.51, 0.55))
     foot_length = 0.152 * height * float(rng.uniform(0.96, 1.04)) + 0.015  # shoe length
-    toe_out_left = float(np.clip(rng.normal(6.0, 6.0), -12.0, 18.0))
+    toe_out_left = float(np.clip(rng.normal(6.0, 6.0), -14.0, 16.0))
     leg_scale = math.sqrt(0.80 / leg)
     return {
         "body_height": round(height, 4),
@@ -83,20 +86,20 @@ def sample_subject(rng: np.random.Generator) -> dict[str, Any]:
         "foot_length": round(foot_length, 4),
         "ankle_height": round(float(rng.uniform(0.085, 0.11)), 4),  # shod ankle joint above the floor
         "shoe_size_eu": round(1.5 * ((foot_length - 0.015) * 100.0 + 1.5) * 2.0) / 2.0,
-        "preferred_speed": round(float(np.clip(rng.normal(1.2, 0.12), 0.95, 1.5)), 3),
+        "preferred_speed": round(float(np.clip(rng.normal(1.25, 0.12), 0.95, 1.55)), 3),
         "cadence_ref": round(float(np.clip(rng.normal(1.83, 0.11), 1.6, 2.15)) * leg_scale, 4),
         "step_width": round(float(np.clip(0.09 * math.exp(rng.normal(0.0, 0.3)), 0.03, 0.17)), 4),
         "toe_out_left_deg": round(toe_out_left, 2),
         "toe_out_right_deg": round(toe_out_left + float(rng.uniform(3.0, 11.0)), 2),
-        "bob": round(float(np.clip(rng.lognormal(math.log(0.055), 0.3), 0.03, 0.11)), 4),
-        "sway": round(float(np.clip(rng.lognormal(math.log(0.055), 0.25), 0.035, 0.095)), 4),
-        "yaw_sway_deg": round(float(np.clip(rng.normal(16.0, 5.0), 7.0, 28.0)), 2),
+        "bob": round(float(np.clip(rng.lognormal(math.log(0.07), 0.3), 0.035, 0.13)), 4),
+        "sway": round(float(np.clip(rng.lognormal(math.log(0.062), 0.25), 0.035, 0.1)), 4),
+        "yaw_sway_deg": round(float(np.clip(rng.normal(16.5, 5.0), 6.0, 30.0)), 2),
         "pelvis_roll_deg": round(float(rng.uniform(6.0, 12.0)), 2),
         "pelvis_pitch_deg": round(float(rng.uniform(4.0, 9.0)), 2),
-        "pitch_heel_strike_deg": round(float(np.clip(rng.normal(18.0, 7.0), 3.0, 30.0)), 2),
-        "pitch_toe_off_deg": round(float(np.clip(rng.normal(-40.0, 5.0), -50.0, -30.0)), 2),
-        "stance_fraction": round(float(rng.uniform(0.53, 0.58)), 4),
-        "ankle_behind_pelvis": round(float(rng.uniform(0.05, 0.10)), 4),
+        "pitch_heel_strike_deg": round(float(np.clip(rng.normal(21.0, 7.0), 4.0, 32.0)), 2),
+        "pitch_toe_off_deg": round(float(np.clip(rng.normal(-45.0, 5.0), -56.0, -34.0)), 2),
+        "stance_fraction": round(float(rng.uniform(0.54, 0.60)), 4),
+        "ankle_behind_pelvis": round(float(rng.uniform(0.07, 0.12)), 4),
     }
 
 
@@ -214,7 +217,7 @@ def sample_commands(rng: np.random.Generator, n_frames: int, fps: float, subject
     gain = _smooth(walk_gain, int(1.0 * fps))
     v = v + gain * 0.05 * noise_v
     w = w + gain * np.deg2rad(3.0) * noise_w
-    v_fwd = _smooth(v, int(1.1 * fps))
+    v_fwd = _smooth(v, int(1.4 * fps))
     v_lat = _smooth(vl, int(0.7 * fps))
     omega = _smooth(w, int(0.8 * fps))
     return Commands(v_fwd, v_lat, omega, act)
@@ -313,7 +316,7 @@ def plan_footsteps(path_xy: np.ndarray, psi: np.ndarray, cmd: Commands, fps: flo
     t = 0.0
     stepping = False
     foot = 0
-    limit = 0.98 * 2.0 * subject["leg_length"]  # no stride longer than the legs allow
+    max_step = 1.1 * subject["leg_length"]
     while True:
         i = int(t * fps)
         if i >= n:
@@ -330,7 +333,9 @@ def plan_footsteps(path_xy: np.ndarray, psi: np.ndarray, cmd: Commands, fps: flo
             foot = 0 if cue > 0.02 else 1 if cue < -0.02 else _default_first_foot(j)
             t_off = t
         i = min(int(t * fps), n - 1)
-        period = 1.0 / float(cadence(speed_eff[min(i + int(0.3 * fps), n - 1)], subject))
+        v_now = speed_eff[min(i + int(0.3 * fps), n - 1)]
+        # Cadence follows speed; a step never exceeds 1.1 leg lengths (short legs step faster).
+        period = min(1.0 / float(cadence(v_now, subject)), max_step / max(v_now, 1e-3))
         swing = 2.0 * swing_fraction * period
         t_on = t_off + swing
         t_mid = t_on + (1.0 - swing_fraction) * period  # about mid-stance of this foot
@@ -344,9 +349,6 @@ def plan_footsteps(path_xy: np.ndarray, psi: np.ndarray, cmd: Commands, fps: flo
             shift = side[foot] * min_lat - lateral
             fx, fy = fx - s * shift, fy + c * shift
         px, py, _ = current[foot]
-        stride = math.hypot(fx - px, fy - py)
-        if stride > limit:
-            fx, fy = px + (fx - px) * limit / stride, py + (fy - py) * limit / stride
         heading = fyaw - toe_out[foot]
         forward = math.cos(heading) * (fx - px) + math.sin(heading) * (fy - py)
         intensity = float(np.clip((forward - 0.15) / 0.9, 0.0, 1.0))
@@ -438,7 +440,7 @@ def feet_trajectories(steps: Footsteps, periods: np.ndarray, n: int, fps: float,
     t = np.arange(n) / fps
     h = subject["ankle_height"]
     L = subject["foot_length"]
-    heel_x, toe_x = -0.25 * L, 0.60 * L  # rocker pivots on the floor, relative to the ankle
+    heel_x, toe_x = HEEL_X * L, TOE_X * L  # rocker pivots on the floor, relative to the ankle
     pitch_hs = np.deg2rad(subject["pitch_heel_strike_deg"])
     pitch_to = np.deg2rad(subject["pitch_toe_off_deg"])
     poses = np.zeros((n, 2, 4, 4))
@@ -457,9 +459,9 @@ def feet_trajectories(steps: Footsteps, periods: np.ndarray, n: int, fps: float,
         # Stance on foothold j: heel rocker after heel strike, flat, toe rocker before the next toe off.
         u_heel = (t - on[j]) / (0.22 * per[j])
         p_heel = k[j] * pitch_hs * (1.0 - _smoothstep(u_heel))
-        toe_dur = 0.5 * per_next[j]
+        toe_dur = 0.45 * per_next[j]
         u_toe = 1.0 - (off_next[j] - t) / toe_dur
-        p_toe = k_next[j] * pitch_to * np.clip(u_toe, 0.0, 1.0) ** 1.6
+        p_toe = k_next[j] * pitch_to * np.clip(u_toe, 0.0, 1.0) ** 2.0
         heel_phase = p_heel > np.abs(p_toe)
         pitch_st = np.where(heel_phase, p_heel, p_toe)
         pivot = np.where(heel_phase, heel_x, toe_x)
@@ -472,20 +474,22 @@ def feet_trajectories(steps: Footsteps, periods: np.ndarray, n: int, fps: float,
         x0, y0, z0 = _rocked_ankle(x[j], y[j], yaw[j], p0, toe_x, h)
         x1, y1, z1 = _rocked_ankle(x[jn], y[jn], yaw[jn], p1, heel_x, h)
         m = _minjerk(s)
-        sx = x0 + (x1 - x0) * m
-        sy = y0 + (y1 - y0) * m
+        # The foot leaves with some forward speed (it was rolling over the toe) and lands softly.
+        m_h = 0.75 * m + 0.25 * (1.0 - (1.0 - s) ** 2)
+        sx = x0 + (x1 - x0) * m_h
+        sy = y0 + (y1 - y0) * m_h
         syaw = yaw[j] + (yaw[jn] - yaw[j]) * _minjerk(1.2 * s)
         # Pitch: toes keep dropping just after toe off, then lift to the heel-strike angle.
         spitch = (
             p0
             + (p1 - p0) * _smoothstep((s - 0.08) / 0.8)
-            - 0.5 * (p1 - p0) * np.sin(np.pi * s) * (1 - s) ** 2
+            - 0.3 * (p1 - p0) * np.sin(np.pi * s) * (1 - s) ** 2
         )
-        lift = 0.05 + 0.05 * np.maximum(k_next[j], k[jn])
+        lift = 0.045 + 0.035 * np.maximum(k_next[j], k[jn])
         sz = z0 + (z1 - z0) * m + lift * np.sin(np.pi * s) * (1.0 - 0.5 * s)
         # Keep the sole above the floor (heel and toe tip at least 1 cm up mid-swing).
         cp, sp = np.cos(spitch), np.sin(spitch)
-        toe_tip = sz + 0.75 * L * sp - h * cp
+        toe_tip = sz + toe_x * sp - h * cp
         heel_pt = sz + heel_x * sp - h * cp
         clearance = 0.01 * np.sin(np.pi * s)
         sz = sz + np.maximum(0.0, clearance - np.minimum(toe_tip, heel_pt))
@@ -683,7 +687,7 @@ def _summary(values: list[float] | np.ndarray) -> list[float] | None:
 def measure_gait(motion: Motion, stride_segments: tuple[int, ...] = (STRAIGHT,)) -> dict[str, Any]:
     """Gait statistics of a motion with the definitions of GAIT-STATS.md; each value is [median, p5, p95].
 
-    Stance: a virtual heel point (4 cm behind the ankle) or toe point (the forefoot pivot) on the floor
+    Stance: a virtual heel point (4 cm behind the ankle) or toe point (the toe tip) on the floor
     (< 3 cm) and slower than 0.5 m/s; steady strides last 0.6-2.0 s with the pelvis at >= 0.5 m/s.
     Strides (and steps) count only where every frame's segment is in `stride_segments` (straight walking,
     like the real `walk` clips). Heading psi is the pelvis yaw; psi_bar its 1 s box average. Returns `speed`, `cadence`,
@@ -705,7 +709,7 @@ def measure_gait(motion: Motion, stride_segments: tuple[int, ...] = (STRAIGHT,))
     pel_speed = np.linalg.norm(vel, axis=-1)
     pitch = np.arcsin(np.clip(Tf[..., 2, 0], -1.0, 1.0))  # (T, 2), + = toes up
     heel_local = np.array([-0.04, 0.0, -h, 1.0])
-    toe_local = np.array([0.60 * L, 0.0, -h, 1.0])
+    toe_local = np.array([TOE_X * L, 0.0, -h, 1.0])
     toe_joint_local = np.array([0.5 * L, 0.0, -h + 0.04, 1.0])
     heel = (Tf @ heel_local)[..., :3]
     toe = (Tf @ toe_local)[..., :3]
@@ -760,8 +764,9 @@ def measure_gait(motion: Motion, stride_segments: tuple[int, ...] = (STRAIGHT,))
             swing = slice(b, c)
             lists["toe_peak"].append(toe_joint[swing, f, 2].max() - 0.04)
             lists["ankle_peak"].append(ankle[swing, f, 2].max() - h)
-            lists["pitch_hs"].append(np.rad2deg(pitch[a, f]))
-            lists["pitch_to"].append(np.rad2deg(pitch[b - 1, f]))
+            # At the events, between the last frame before and the first frame after (sub-frame).
+            lists["pitch_hs"].append(np.rad2deg(0.5 * (pitch[max(a - 1, 0), f] + pitch[a, f])))
+            lists["pitch_to"].append(np.rad2deg(0.5 * (pitch[b - 1, f] + pitch[min(b, n - 1), f])))
             lists["pitch_range"].append(np.rad2deg(np.ptp(pitch[a:c, f])))
             if f == 0:  # pelvis per stride, counted once per stride (left strides)
                 lists["bob"].append(np.ptp(pel[a:c, 2]))
@@ -829,7 +834,6 @@ def measure_gait(motion: Motion, stride_segments: tuple[int, ...] = (STRAIGHT,))
         "peak_rate": _summary([t[1] for t in turns]),
         "time_above_15": _summary([t[2] for t in turns]),
     }
-    del n
     return out
 
 
