@@ -1,0 +1,68 @@
+"""`llt render SESSION --out RECORDING`: the waist camera's RGB-D view of a session (training.render)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser(
+        "render",
+        help="render a session to an RGB-D recording (colour + depth + ground truth)",
+        description=(
+            "Render what the waist camera would record for SESSION: textured floor, shoes, trouser legs, "
+            "shaded coloured markers, lighting and exposure changes, motion blur, RealSense-like depth "
+            "noise and holes. Writes a recording folder (or a single .npz when RECORDING ends with .npz) "
+            "with the ground-truth marker positions and visibility. See docs/vision.md."
+        ),
+    )
+    parser.add_argument("session", help="session file (.npz) from the simulator or the BVH importer")
+    parser.add_argument("--out", required=True, help="recording to write: a folder, or a path ending in .npz")
+    parser.add_argument("--start", type=float, default=0.0, help="first second of the session to render")
+    parser.add_argument(
+        "--seconds", type=float, default=None, help="how many seconds to render (default all)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="floor, clothes, lighting and noise seed")
+    parser.add_argument("--no-blur", action="store_true", help="draw moving feet sharp")
+    parser.add_argument("--no-lighting-changes", action="store_true", help="constant exposure and light")
+    parser.add_argument("--jpeg", action="store_true", help="store colour frames as JPEG (folder only)")
+    parser.set_defaults(func=run)
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    import numpy as np
+    from tqdm import tqdm
+
+    from llt_jax._recording import RecordingWriter
+    from training.render import RenderConfig, ground_truth, render_frames, session_window
+    from training.session import load_session
+
+    session = load_session(args.session)
+    session = session_window(session, args.start, args.seconds)
+    config = RenderConfig(seed=args.seed)
+    if args.no_blur:
+        config = dataclasses.replace(config, exposure_s=0.0)
+    if args.no_lighting_changes:
+        config = dataclasses.replace(config, lighting_changes=False)
+    n = len(session["timestamps"])
+    width, height = (int(v) for v in session["image_size"])
+    pixels, disc = [], []
+    with RecordingWriter(
+        args.out, session["intrinsics"], (width, height), colour_format=".jpg" if args.jpeg else ".png"
+    ) as writer:
+        frames = render_frames(session, config)
+        for i, frame in enumerate(tqdm(frames, total=n, desc=f"render {args.session}", unit="frame")):
+            writer.add(frame.colour, frame.depth, session["timestamps"][i], session["floor_normal_camera"][i])
+            pixels.append(frame.marker_pixels)
+            disc.append(frame.marker_disc_pixels)
+        gt = ground_truth(session, np.stack(pixels), np.stack(disc), config)
+        gt.update({f"session.{k}": v for k, v in session.items()})
+        path = writer.close(gt)
+    visible = gt["marker_visible"]
+    print(
+        f"wrote {path}: {n} frames {width}x{height}; markers visible in {visible.mean():.1%} of marker-frames"
+    )
+    return 0
