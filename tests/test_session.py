@@ -1,0 +1,159 @@
+"""Session files: validation with errors naming the file and key, atomic deterministic writes,
+build_session from any Motion, and the `llt simulate` command end to end."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+from training import camera as cam
+from training import session as ses
+from training import simulator as sim
+from training.cli import main
+
+
+@pytest.fixture(scope="module")
+def session() -> dict[str, np.ndarray]:
+    return sim.simulate_session(9, minutes=0.2)
+
+
+def test_round_trip_and_deterministic_bytes(tmp_path, session):
+    path = ses.save_session(tmp_path / "s.npz", session)
+    loaded = ses.load_session(path)
+    assert set(loaded) == set(session)
+    for key, value in session.items():
+        np.testing.assert_array_equal(loaded[key], value, err_msg=key)
+        assert loaded[key].dtype == value.dtype, key
+    again = ses.save_session(tmp_path / "t.npz", session)
+    assert path.read_bytes() == again.read_bytes()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.npz", "t.npz"]  # no temporary files left
+    assert str(loaded["label_heading"]) == "raw"
+    source = json.loads(str(loaded["source"]))
+    assert source["generator"] == "training.simulator" and source["smoothing_window"] == 0
+    subject = json.loads(str(loaded["subject"]))
+    assert {"leg_length", "hip_width", "foot_length", "shoe_size_eu"} <= set(subject)
+
+
+def _write_raw(path, arrays):
+    np.savez(path, **arrays)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda a: a.pop("markers"), "missing key 'markers'"),
+        (lambda a: a.update(markers=a["markers"][:, :1]), "key 'markers' has shape"),
+        (
+            lambda a: a.update(marker_visible=a["marker_visible"].astype(np.int8)),
+            "key 'marker_visible' has dtype",
+        ),
+        (lambda a: a.update(format_version=np.asarray(2, np.int32)), "key 'format_version'"),
+        (lambda a: a.update(labels=a["labels"][:-1]), "key 'labels' has shape"),
+        (lambda a: a.update(label_heading=np.asarray("wobbly")), "key 'label_heading'"),
+        (lambda a: a.update(segment=a["segment"] + np.int8(7)), "key 'segment'"),
+        (lambda a: a.update(subject=np.asarray("{not json")), "key 'subject'"),
+        (lambda a: a.update(fps=np.asarray(25.0)), "key 'fps' has dtype"),
+        (lambda a: a.update(legs_world=a["legs_world"][:, :, :2]), "key 'legs_world'"),
+    ],
+)
+def test_bad_files_name_the_file_and_key(tmp_path, session, change, message):
+    arrays = dict(session)
+    change(arrays)
+    path = _write_raw(tmp_path / "bad.npz", arrays)
+    with pytest.raises(ValueError, match=message) as info:
+        ses.load_session(path)
+    assert "bad.npz" in str(info.value)
+    with pytest.raises(ValueError, match=message):  # the writer refuses it too, and writes nothing
+        ses.save_session(tmp_path / "refused.npz", arrays)
+    assert not (tmp_path / "refused.npz").exists()
+
+
+def test_unreadable_files(tmp_path):
+    with pytest.raises(FileNotFoundError, match="nothing.npz"):
+        ses.load_session(tmp_path / "nothing.npz")
+    (tmp_path / "junk.npz").write_bytes(b"not a zip file")
+    with pytest.raises(ValueError, match="junk.npz"):
+        ses.load_session(tmp_path / "junk.npz")
+    np.savez(tmp_path / "pickled.npz", markers=np.array([{"a": 1}], dtype=object))
+    with pytest.raises(ValueError, match="pickled.npz"):
+        ses.load_session(tmp_path / "pickled.npz")
+
+
+def test_failed_write_keeps_the_old_file(tmp_path, session, monkeypatch):
+    path = ses.save_session(tmp_path / "s.npz", session)
+    before = path.read_bytes()
+
+    def boom(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(np.lib.format, "write_array", boom)
+    with pytest.raises(OSError, match="disk full"):
+        ses.save_session(path, session)
+    assert path.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["s.npz"]
+
+
+def test_build_session_from_any_motion():
+    """A Motion built by hand (as BVH import does) goes through the same camera and labels."""
+    n = 60
+    T_world_waist = np.tile(np.eye(4), (n, 1, 1))
+    T_world_waist[:, 0, 3] = np.arange(n) * 0.04  # 1 m/s forward at 25 fps
+    T_world_waist[:, 2, 3] = 0.92
+    T_world_foot = np.tile(np.eye(4), (n, 2, 1, 1))
+    T_world_foot[:, :, 0, 3] = T_world_waist[:, None, 0, 3] - 0.05
+    T_world_foot[:, :, 1, 3] = [0.09, -0.09]
+    T_world_foot[:, :, 2, 3] = 0.1
+    motion = sim.Motion(
+        T_world_waist=T_world_waist,
+        T_world_foot=T_world_foot,
+        legs_world=None,
+        segment=np.ones(n, np.int8),
+        fps=25.0,
+        subject={"leg_length": 0.8, "source": "hand-made"},
+    )
+    rig = cam.CameraRig.default()
+    s = ses.build_session(motion, rig, cam.shoe_template(), np.random.default_rng(0), source={"bvh": "x.bvh"})
+    ses.validate_session(s)
+    assert "legs_world" not in s
+    np.testing.assert_allclose(s["labels"][:-1], np.tile([1.0, 0.0, 0.0], (n - 1, 1)), atol=1e-5)
+    smoothed = ses.build_session(
+        motion, rig, cam.shoe_template(), np.random.default_rng(0), smoothing_window=28
+    )
+    assert str(smoothed["label_heading"]) == "smoothed"
+    assert json.loads(str(smoothed["source"]))["smoothing_window"] == 28
+    stats = ses.session_stats(s)
+    assert stats["minutes_per_segment"]["straight"] == pytest.approx(n / 25 / 60)
+    vis = stats["visibility"]["left"]
+    assert vis["3"] + vis["2"] + vis["fewer"] == pytest.approx(1.0)
+
+
+def test_llt_simulate_writes_validated_sessions_and_summary(tmp_path, capsys):
+    out = tmp_path / "run"
+    argv = ["simulate", "--out", str(out), "--minutes", "0.4", "--seed", "3", "--sessions", "2"]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "minutes per segment" in printed and "left  foot: 3 markers" in printed
+    files = sorted(out.glob("*.npz"))
+    assert [f.name for f in files] == ["sim_3_000.npz", "sim_3_001.npz"]
+    for f in files:
+        ses.load_session(f)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["sessions"] == 2 and summary["minutes"] == pytest.approx(0.4)
+    assert set(summary["minutes_per_segment"]) == set(ses.SEGMENT_NAMES)
+    assert sum(summary["minutes_per_segment"].values()) == pytest.approx(0.4)
+    for foot in ("left", "right"):
+        assert sum(summary["visibility"][foot].values()) == pytest.approx(1.0)
+    first = files[0].read_bytes()
+    assert main(argv + ["--out", str(tmp_path / "again")]) == 0
+    assert (tmp_path / "again" / "sim_3_000.npz").read_bytes() == first  # same seed, identical files
+    with zipfile.ZipFile(files[0]) as zf:
+        assert all(info.date_time == (1980, 1, 1, 0, 0, 0) for info in zf.infolist())
+
+
+def test_llt_simulate_rejects_bad_arguments(tmp_path, capsys):
+    assert main(["simulate", "--out", str(tmp_path), "--minutes", "-1", "--seed", "0"]) == 2
+    assert "--minutes" in capsys.readouterr().err
