@@ -13,6 +13,8 @@ frames, so training sees the same fits, and the same failures, as inference.
 from __future__ import annotations
 
 import dataclasses
+import os
+import pathlib
 from collections.abc import Sequence
 from typing import Any
 
@@ -143,3 +145,44 @@ def features_of(batch: dict[str, Any]) -> tuple[Array, Array]:
         batch["markers"], batch["marker_visible"], batch["template"], batch["floor_normal_camera"]
     )
     return llt_jax.features_from_fit(fit, batch["floor_normal_camera"])
+
+
+def load_sessions(
+    paths: Sequence[str | os.PathLike],
+) -> tuple[list[dict[str, np.ndarray]], list[str], list[str]]:
+    """Load every session `.npz` under the given folders (or the given files), sorted by path.
+
+    Returns (sessions, names, errors): a file that does not load is reported in `errors` (its path and
+    what is wrong) and skipped. Raises FileNotFoundError for a path that does not exist or holds no `.npz`.
+    """
+    from training.session import load_session
+
+    files: list[pathlib.Path] = []
+    for p in map(pathlib.Path, paths):
+        if p.is_dir():
+            found = sorted(p.rglob("*.npz"))
+            if not found:
+                raise FileNotFoundError(f"no session files (*.npz) in {p}")
+            files += found
+        elif p.is_file():
+            files.append(p)
+        else:
+            raise FileNotFoundError(f"session path {p} does not exist")
+    sessions, names, errors = [], [], []
+    for f in files:
+        try:
+            sessions.append(load_session(f))
+            names.append(str(f))
+        except (ValueError, OSError, KeyError) as err:
+            errors.append(f"{f}: {err}")
+    return sessions, names, errors
+
+
+def split_by_session(names: Sequence[str], val_fraction: float, seed: int) -> tuple[list[int], list[int]]:
+    """Indices of training and validation sessions: whole sessions, never windows of one session on both sides."""
+    n = len(names)
+    if n < 2 or val_fraction <= 0:
+        return list(range(n)), []
+    order = np.random.default_rng(seed).permutation(n)
+    n_val = min(n - 1, max(1, round(val_fraction * n)))
+    return sorted(order[n_val:].tolist()), sorted(order[:n_val].tolist())

@@ -1,0 +1,451 @@
+"""The trainer of the Lower Limb Transformer, top to bottom: data, model and optimiser, restore, step, eval, save.
+
+One function, `train`, in the style of flax's NNX mnist example and big_vision's `train.py`. The data
+iterator is a permutation of window starts per epoch (seeded by `seed` and the epoch), so its position is
+two integers; the per-step random key is `fold_in(key(seed), step)`. Both are saved with the parameters,
+the optimiser state and both configs in an Orbax `CheckpointManager` directory, so a resumed run takes
+exactly the steps an uninterrupted one would have taken.
+
+Data parallel: the global batch is sharded over every device of every process along one mesh axis
+("data"), the parameters and optimiser state are replicated; XLA inserts the gradient all-reduce. With
+`jax.distributed` initialised (the `llt train --coordinator ...` flags) each process feeds its slice of
+the global batch. Evaluation runs on a host-local copy of the parameters in every process.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import math
+import os
+import pathlib
+import time
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jax.sharding import NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from llt_jax._model import (
+    CHECKPOINT_FORMAT,
+    LLTConfig,
+    abstract_params,
+    count_params,
+    init_model,
+    make_apply,
+    read_checkpoint_meta,
+    restore_items,
+    tree_checksum,
+)
+
+from .losses import llt_loss
+from .windows import AugmentConfig, Frames, augment, features_of, gather, window_starts
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Everything that decides the result of a run (the time budget does not: it only stops it early)."""
+
+    batch_size: int = 64
+    learning_rate: float = 2e-3
+    schedule: str = "cosine"
+    """'cosine' (linear warm-up then cosine decay to 1 % over all steps) or 'constant'."""
+    warmup_steps: int = 200
+    epochs: int = 30
+    stride: int = 5
+    """Frames between the starts of consecutive training windows."""
+    turn_weight: float = 1.0
+    """λ of the paper's eq. 1."""
+    drift_weight: float = 0.0
+    """μ of the drift term (0 = off)."""
+    grad_clip: float = 1.0
+    eval_every: int = 200
+    """Steps between validation passes (and checkpoints)."""
+    patience: int = 0
+    """Early stopping: stop after this many validation passes without improvement (0 = never)."""
+    seed: int = 0
+    augment: AugmentConfig = AugmentConfig()
+
+    def __post_init__(self):
+        if isinstance(self.augment, dict):
+            object.__setattr__(self, "augment", AugmentConfig(**self.augment))
+        if self.schedule not in ("cosine", "constant"):
+            raise ValueError(f"TrainConfig: schedule must be 'cosine' or 'constant', not {self.schedule!r}")
+        if self.batch_size < 1 or self.epochs < 1 or self.eval_every < 1:
+            raise ValueError(f"TrainConfig: batch_size, epochs and eval_every must be positive ({self})")
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+PRESETS = {
+    # Measured default: smaller lr with warm-up and cosine decay, larger batch (docs/training.md).
+    "default": TrainConfig(),
+    # Paper §3.2.3: Adam, lr 1e-2, batch 32, up to 30 epochs with early stopping.
+    "paper": TrainConfig(batch_size=32, learning_rate=1e-2, schedule="constant", warmup_steps=0, patience=5),
+}
+
+
+class TrainState(NamedTuple):
+    params: Any
+    opt_state: Any
+    step: jax.Array
+
+
+def make_optimizer(config: TrainConfig, total_steps: int) -> optax.GradientTransformation:
+    if config.schedule == "cosine":
+        lr = optax.warmup_cosine_decay_schedule(
+            0.0,
+            config.learning_rate,
+            min(config.warmup_steps, max(total_steps - 1, 1)),
+            max(total_steps, 2),
+            end_value=config.learning_rate * 0.01,
+        )
+    else:
+        lr = config.learning_rate
+    return optax.chain(optax.clip_by_global_norm(config.grad_clip), optax.adam(lr))
+
+
+def host(tree: Any) -> Any:
+    """Host (numpy) copy of a pytree of replicated arrays, also when they span several processes."""
+
+    def one(x):
+        if isinstance(x, jax.Array) and not x.is_fully_addressable:
+            x = x.addressable_data(0)
+        return np.asarray(x)
+
+    return jax.tree_util.tree_map(one, tree)
+
+
+def _check_same_config(directory: pathlib.Path, meta: dict, model_config: LLTConfig, config: TrainConfig):
+    want = {
+        "model_config": json.loads(model_config.to_json()),
+        "train_config": json.loads(json.dumps(config.as_dict())),
+    }
+    for name, value in want.items():
+        have = meta.get(name, {})
+        diff = sorted(k for k in set(have) | set(value) if have.get(k) != value.get(k))
+        if diff:
+            details = ", ".join(f"{k}: checkpoint {have.get(k)!r} vs now {value.get(k)!r}" for k in diff)
+            raise ValueError(
+                f"checkpoint {directory} was written with another {name.replace('_', ' ')} ({details})"
+            )
+
+
+@functools.lru_cache(maxsize=16)
+def _apply_for(model_config: LLTConfig):
+    """One apply function per model config, so that jitted steps are reused across `train` calls."""
+    graphdef, _ = abstract_params(model_config)
+    return make_apply(graphdef)
+
+
+def evaluate_windows(
+    model_config: LLTConfig,
+    params,
+    frames: Frames,
+    starts: np.ndarray,
+    batch_size: int = 256,
+    turn_weight: float = 1.0,
+) -> dict[str, float]:
+    """Validation figures over windows (no augmentation): mean loss and per-frame speed / turn-rate MAE."""
+    if len(starts) == 0:
+        return {}
+    sums = np.zeros(4)
+    batch_size = min(batch_size, len(starts))
+    for i in range(0, len(starts), batch_size):
+        rows = starts[i : i + batch_size]
+        batch = gather(frames, np.pad(rows, (0, batch_size - len(rows)), mode="edge"), model_config.window)
+        batch["label_valid"][len(rows) :] = False  # padding rows (one compiled shape) count for nothing
+        sums += np.asarray(_eval_step(model_config, turn_weight, params, batch))
+    count = max(sums[3], 1.0)
+    return {
+        "val_loss": sums[0] / count,
+        "val_speed_mae_mps": sums[1] / count,
+        "val_angular_mae_radps": sums[2] / count,
+    }
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _eval_step(model_config: LLTConfig, turn_weight: float, params, batch):
+    feats, vis = features_of(batch)
+    pred = _apply_for(model_config)(params, feats, vis)
+    terms = llt_loss(
+        pred, batch["labels"], batch["label_valid"], batch["dt"], model_config.label_scale, turn_weight
+    )
+    valid = batch["label_valid"].astype(pred.dtype)
+    speed_err = jnp.abs(
+        jnp.linalg.norm(pred[..., :2], axis=-1) - jnp.linalg.norm(batch["labels"][..., :2], axis=-1)
+    )
+    turn_err = jnp.abs(pred[..., 2] - batch["labels"][..., 2]) / batch["dt"]
+    n = jnp.sum(valid)
+    return jnp.stack([terms.total * n, jnp.sum(speed_err * valid), jnp.sum(turn_err * valid), n])
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2), donate_argnums=3)
+def _train_step(model_config: LLTConfig, config: TrainConfig, total_steps: int, state: TrainState, batch):
+    """One optimiser step on a (sharded) batch of windows: augment, fit the feet, loss, Adam update."""
+    key = jax.random.fold_in(jax.random.key(config.seed), state.step)
+    batch = augment(key, batch, config.augment)
+    feats, vis = features_of(batch)
+    apply_fn = _apply_for(model_config)
+
+    def loss_fn(params):
+        pred = apply_fn(params, feats, vis)
+        terms = llt_loss(
+            pred,
+            batch["labels"],
+            batch["label_valid"],
+            batch["dt"],
+            model_config.label_scale,
+            config.turn_weight,
+            config.drift_weight,
+        )
+        return terms.total, terms
+
+    (_, terms), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
+    updates, opt_state = make_optimizer(config, total_steps).update(grads, state.opt_state, state.params)
+    return TrainState(optax.apply_updates(state.params, updates), opt_state, state.step + 1), terms
+
+
+def train(
+    train_frames: Frames,
+    val_frames: Frames | None,
+    out_dir: str | os.PathLike,
+    model_config: LLTConfig | None = None,
+    config: TrainConfig | None = None,
+    *,
+    resume: bool = False,
+    minutes: float | None = None,
+    max_steps: int | None = None,
+    progress: bool = True,
+    log: Callable[[dict], None] | None = None,
+    devices: Any = None,
+) -> dict[str, Any]:
+    """Train (or resume) and keep checkpoints in `out_dir`; returns the last logged record.
+
+    `minutes` stops the run (after a checkpoint) when the wall-clock budget is spent; `max_steps` stops it
+    after that many steps in total (both leave a resumable checkpoint). `log` receives every evaluation
+    record (the command writes them to a JSON-lines file). `devices` (default: all of them) are the
+    devices the batch is sharded over.
+    """
+    import orbax.checkpoint as ocp
+    from tqdm.auto import tqdm
+
+    model_config = LLTConfig() if model_config is None else model_config
+    config = TrainConfig() if config is None else config
+    out_dir = pathlib.Path(out_dir).resolve()
+    t_start = time.monotonic()
+    window = model_config.window
+    is_main = jax.process_index() == 0
+
+    # --- data -------------------------------------------------------------------------------------------
+    starts = window_starts(train_frames, window, config.stride)
+    steps_per_epoch = len(starts) // config.batch_size
+    if steps_per_epoch == 0:
+        raise ValueError(
+            f"training data has {len(starts)} windows of {window} frames, fewer than one batch of {config.batch_size}"
+        )
+    total_steps = steps_per_epoch * config.epochs
+    val_starts = (
+        window_starts(val_frames, window, window) if val_frames is not None else np.zeros(0, np.int64)
+    )
+
+    def batch_starts(step: int) -> np.ndarray:
+        epoch, index = divmod(step, steps_per_epoch)
+        order = np.random.default_rng([config.seed, epoch]).permutation(len(starts))
+        return starts[order[index * config.batch_size : (index + 1) * config.batch_size]]
+
+    # --- devices --------------------------------------------------------------------------------------------
+    devices = np.asarray(jax.devices() if devices is None else devices)
+    if config.batch_size % len(devices):
+        raise ValueError(f"batch size {config.batch_size} is not divisible by the {len(devices)} devices")
+    mesh = jax.sharding.Mesh(devices, ("data",))
+    data_sharding = NamedSharding(mesh, P("data"))
+    replicated = NamedSharding(mesh, P())
+    per_process = config.batch_size // jax.process_count()
+
+    def device_batch(step: int) -> dict[str, jax.Array]:
+        rows = batch_starts(step)[jax.process_index() * per_process : (jax.process_index() + 1) * per_process]
+        local = gather(train_frames, rows, window)
+        return {
+            k: jax.make_array_from_process_local_data(data_sharding, v, (config.batch_size,) + v.shape[1:])
+            for k, v in local.items()
+        }
+
+    # --- model and optimiser ----------------------------------------------------------------------------------
+    _, params = init_model(model_config, jax.random.key(config.seed))
+    tx = make_optimizer(config, total_steps)
+    opt_state = tx.init(params)
+    step, best, bad_evals, record = 0, math.inf, 0, {}
+
+    # --- restore ----------------------------------------------------------------------------------------------
+    options = ocp.CheckpointManagerOptions(max_to_keep=2, create=True)
+    mngr = ocp.CheckpointManager(out_dir, options=options)
+    if mngr.latest_step() is not None:
+        if not resume:
+            mngr.close()
+            raise ValueError(
+                f"{out_dir} already holds a checkpoint (step {mngr.latest_step()}); pass --resume or another --out"
+            )
+        step, meta = read_checkpoint_meta(out_dir)
+        _check_same_config(out_dir, meta, model_config, config)
+        abstract = jax.tree_util.tree_map(
+            lambda x: jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype, sharding=replicated),
+            {"params": params, "opt_state": opt_state},
+        )
+        restored = restore_items(out_dir, step, abstract, meta)
+        params, opt_state = restored["params"], restored["opt_state"]
+        best, bad_evals, record = (
+            meta["trainer"]["best"],
+            meta["trainer"]["bad_evals"],
+            meta["trainer"]["record"],
+        )
+        t_start -= meta["trainer"]["elapsed_s"]
+    state = TrainState(
+        jax.device_put(params, replicated),
+        jax.device_put(opt_state, replicated),
+        jnp.asarray(step, jnp.int32),
+    )
+    state = jax.device_put(state, replicated)
+
+    def save(state: TrainState, step: int):
+        params_h, opt_h = host(state.params), host(state.opt_state)
+        meta = {
+            "format": CHECKPOINT_FORMAT,
+            "model_config": json.loads(model_config.to_json()),
+            "train_config": config.as_dict(),
+            "checksums": {"params": tree_checksum(params_h), "opt_state": tree_checksum(opt_h)},
+            "params": count_params(params_h),
+            "trainer": {
+                "step": step,
+                "epoch": step // steps_per_epoch,
+                "index_in_epoch": step % steps_per_epoch,
+                "best": best,
+                "bad_evals": bad_evals,
+                "record": record,
+                "elapsed_s": time.monotonic() - t_start,
+                "total_steps": total_steps,
+            },
+        }
+        mngr.save(
+            step,
+            args=ocp.args.Composite(
+                params=ocp.args.StandardSave(state.params),
+                opt_state=ocp.args.StandardSave(state.opt_state),
+                meta=ocp.args.JsonSave(meta),
+            ),
+            force=True,
+        )
+        mngr.wait_until_finished()
+
+    # --- loop ------------------------------------------------------------------------------------------------
+    end = total_steps if max_steps is None else min(total_steps, max_steps)
+    bar = tqdm(
+        total=total_steps,
+        initial=step,
+        disable=not (progress and is_main),
+        desc="train",
+        unit="step",
+        dynamic_ncols=True,
+    )
+    stopped = "finished"
+    losses, t_window, n_window = [], time.monotonic(), 0
+    while step < end:
+        state, terms = _train_step(model_config, config, total_steps, state, device_batch(step))
+        step += 1
+        losses.append(terms)
+        n_window += config.batch_size
+        bar.update(1)
+        out_of_time = minutes is not None and time.monotonic() - t_start > 60.0 * minutes
+        if step % config.eval_every == 0 or step == end or out_of_time:
+            train_terms = jax.tree_util.tree_map(lambda *x: float(np.mean(host(jnp.stack(x)))), *losses)
+            rate = n_window / max(time.monotonic() - t_window, 1e-9)
+            val = (
+                evaluate_windows(
+                    model_config, host(state.params), val_frames, val_starts, 256, config.turn_weight
+                )
+                if len(val_starts)
+                else {}
+            )
+            record = {
+                "step": step,
+                "epoch": step / steps_per_epoch,
+                "train_loss": train_terms.total,
+                "train_velocity_loss": train_terms.velocity,
+                "train_turn_loss": train_terms.turn,
+                "train_drift_loss": train_terms.drift,
+                **val,
+                "samples_per_s": rate,
+                "elapsed_s": time.monotonic() - t_start,
+            }
+            score = val.get("val_loss", train_terms.total)
+            if score < best:
+                best, bad_evals = score, 0
+            else:
+                bad_evals += 1
+            if log is not None and is_main:
+                log(record)
+            bar.set_postfix(
+                loss=f"{train_terms.total:.4f}",
+                val=f"{val.get('val_loss', math.nan):.4f}",
+                speed_mae=f"{val.get('val_speed_mae_mps', math.nan):.3f}",
+                sps=f"{rate:.0f}",
+            )
+            save(state, step)
+            losses, t_window, n_window = [], time.monotonic(), 0
+            if config.patience and bad_evals >= config.patience:
+                stopped = "early stopping"
+                break
+            if out_of_time:
+                stopped = "time budget"
+                break
+    bar.close()
+    if mngr.latest_step() != step:
+        save(state, step)
+    mngr.close()
+    return {**record, "stopped": stopped, "total_steps": total_steps}
+
+
+def plot_learning_curves(log_path: str | os.PathLike, png_path: str | os.PathLike) -> None:
+    """Plot the JSON-lines log of `train` (losses and validation speed error over steps), atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    records = {}
+    for line in pathlib.Path(log_path).read_text().splitlines():
+        if line.strip():
+            r = json.loads(line)
+            records[r["step"]] = r  # a resumed run logs some steps again; keep the last
+    steps = sorted(records)
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.5))
+    for key in ("train_loss", "val_loss", "train_drift_loss"):
+        ys = [records[s].get(key) for s in steps]
+        if any(y is not None and y > 0 for y in ys):
+            ax1.plot(steps, [np.nan if y is None else y for y in ys], label=key)
+    ax1.set_yscale("log")
+    ax1.set_xlabel("step")
+    ax1.set_title("loss (normalised units)")
+    ax1.legend()
+    for key, label in (
+        ("val_speed_mae_mps", "speed MAE (m/s)"),
+        ("val_angular_mae_radps", "angular MAE (rad/s)"),
+    ):
+        ys = [records[s].get(key, np.nan) for s in steps]
+        ax2.plot(steps, ys, label=label)
+    ax2.axhline(0.0288, color="grey", ls="--", lw=0.8, label="paper speed MAE")
+    ax2.set_xlabel("step")
+    ax2.set_title("validation")
+    ax2.legend()
+    fig.tight_layout()
+    png_path = pathlib.Path(png_path)
+    tmp = png_path.with_name(png_path.name + ".tmp.png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    os.replace(tmp, png_path)
