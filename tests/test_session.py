@@ -157,3 +157,21 @@ def test_llt_simulate_writes_validated_sessions_and_summary(tmp_path, capsys):
 def test_llt_simulate_rejects_bad_arguments(tmp_path, capsys):
     assert main(["simulate", "--out", str(tmp_path), "--minutes", "-1", "--seed", "0"]) == 2
     assert "--minutes" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("window", [0, 28])
+def test_labels_are_exactly_llt_jax_labels_of_the_stored_poses(session, window):
+    """build_session pads the poses to a length bucket for compilation; the labels must not change."""
+    import jax
+    import jax.numpy as jnp
+
+    from llt_jax import labels_from_trajectory
+
+    T = session["T_world_waist"]
+    got, valid = ses._labels(T, float(session["fps"]), window)
+    with jax.enable_x64(True):
+        want, want_valid = labels_from_trajectory(jnp.asarray(T.astype(np.float64)), 1.0 / 25.0, window)
+    np.testing.assert_array_equal(got, np.asarray(want, np.float32))
+    np.testing.assert_array_equal(valid, np.asarray(want_valid))
+    if window == 0:
+        np.testing.assert_array_equal(got, session["labels"])

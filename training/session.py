@@ -255,6 +255,9 @@ def build_session(
     return session
 
 
+_LABEL_BUCKET = 2048
+
+
 def _labels(T_world_waist: np.ndarray, fps: float, smoothing_window: int) -> tuple[np.ndarray, np.ndarray]:
     import jax
     import jax.numpy as jnp
@@ -263,10 +266,20 @@ def _labels(T_world_waist: np.ndarray, fps: float, smoothing_window: int) -> tup
 
     # Labels of the stored float32 poses, computed in float64 and rounded once: integrating them back
     # then reproduces the stored trajectory to well below a millimetre over many minutes.
+    # The eager JAX ops compile once per length, so the poses are padded (with copies of the last pose)
+    # to a multiple of _LABEL_BUCKET frames. That changes nothing: a raw label uses frames i and i + 1,
+    # and the smoothed heading pads its edges with the end value anyway. The last real frame is reset.
+    n = T_world_waist.shape[0]
+    padded = np.concatenate([T_world_waist, np.repeat(T_world_waist[-1:], -n % _LABEL_BUCKET, axis=0)])
     with jax.enable_x64(True):
-        poses = jnp.asarray(T_world_waist.astype(np.float64))
-        labels, valid = labels_from_trajectory(poses, 1.0 / fps, smoothing_window)
-        return np.asarray(labels, np.float32), np.asarray(valid, bool)
+        labels, _ = labels_from_trajectory(
+            jnp.asarray(padded.astype(np.float64)), 1.0 / fps, smoothing_window
+        )
+        labels = np.asarray(labels, np.float32)[:n].copy()
+    labels[-1] = 0.0
+    valid = np.ones(n, bool)
+    valid[-1] = False
+    return labels, valid
 
 
 def session_stats(session: Mapping[str, np.ndarray]) -> dict[str, Any]:
