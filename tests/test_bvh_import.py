@@ -517,3 +517,83 @@ def test_real_clip_session_labels_integrate_back_to_the_pelvis_path(shared_data)
     heading = np.unwrap(np.arctan2(T[:, 1, 0], T[:, 0, 0]))
     np.testing.assert_allclose(np.asarray(yaw), heading, atol=1e-3)
     assert session["marker_visible"].shape == (motion.num_frames, 2, 3)
+
+
+# ------------------------------------------------------------------------------- a simulated walk
+
+
+def _frame_along(down: np.ndarray, forward: np.ndarray) -> np.ndarray:
+    """Rotations (T, 3, 3) whose -z is `down` and whose x is `forward` orthogonalised."""
+    z = -down / np.linalg.norm(down, axis=-1, keepdims=True)
+    x = forward - np.sum(forward * z, -1, keepdims=True) * z
+    x /= np.linalg.norm(x, axis=-1, keepdims=True)
+    return np.stack([x, np.cross(z, x), z], -1)
+
+
+def simulated_walk_bvh(path, motion, unit=0.01, order="ZXY"):
+    """Write the simulator's Motion as a Y-up BVH: pelvis, thigh and shank along the legs, foot = foot frame."""
+    s = motion.subject
+    toe = np.array([0.5 * s["foot_length"], 0.0, 0.04 - s["ankle_height"]])  # toe joint 4 cm over the floor
+    names = (
+        "Hips",
+        "UpperLeg_L",
+        "LowerLeg_L",
+        "Foot_L",
+        "Toes_L",
+        "UpperLeg_R",
+        "LowerLeg_R",
+        "Foot_R",
+        "Toes_R",
+    )
+    parents = (-1, 0, 1, 2, 3, 0, 5, 6, 7)
+    R_world = [motion.T_world_waist[:, :3, :3]]
+    offsets = [np.zeros(3)]
+    for f, side in ((0, 1.0), (1, -1.0)):
+        hip, knee, ankle = (motion.legs_world[:, f, k] for k in range(3))
+        fwd = motion.T_world_waist[:, :3, 0]
+        R_world += [
+            _frame_along(knee - hip, fwd),
+            _frame_along(ankle - knee, fwd),
+            motion.T_world_foot[:, f, :3, :3],
+        ]
+        R_world += [motion.T_world_foot[:, f, :3, :3]]
+        offsets += [np.array([0.0, side * 0.5 * s["hip_width"], -s["hip_drop"]]), [0, 0, -s["thigh_length"]]]
+        offsets += [[0, 0, -s["shank_length"]], toe]
+    R_world = np.stack(R_world, 1)
+    W = _up_rotation("+y").T
+    R_file = np.einsum("ab,njbc->njac", W, R_world)
+    local = R_file.copy()
+    for j, par in enumerate(parents):
+        if par >= 0:
+            local[:, j] = np.swapaxes(R_file[:, par], -1, -2) @ R_file[:, j]
+    skel = BvhSkeleton(names, parents, np.asarray(offsets, float), (4, 8), np.array([[0.04, 0, 0]] * 2))
+    root = np.einsum("ab,nb->na", W, motion.T_world_waist[:, :3, 3])
+    return write_bvh(path, skel, local, root, motion.fps, rotation_order=order, scale=1 / unit, precision=7)
+
+
+def test_simulated_walk_round_trip_gives_its_waist_feet_and_labels_back(tmp_path):
+    from training.simulator import simulate_motion
+
+    motion = simulate_motion(np.random.default_rng(11), minutes=0.2, fps=100.0)
+    path = simulated_walk_bvh(tmp_path / "sim.bvh", motion)
+    imported = motion_from_clip(read_bvh(path), fps=25.0)
+    sub = slice(0, None, 4)  # the 100 fps truth at the session's times
+    T_waist = motion.T_world_waist[sub]
+    T_feet = motion.T_world_foot[sub]
+    n = imported.num_frames
+    assert n == len(T_waist)
+    # The importer's world: origin under the waist at frame 0, x its heading; the simulator's is another.
+    yaw0 = np.arctan2(T_waist[0, 1, 0], T_waist[0, 0, 0])
+    A = np.eye(4)
+    A[:3, :3] = _rz(-yaw0)
+    A[:3, 3] = -_rz(-yaw0) @ np.array([T_waist[0, 0, 3], T_waist[0, 1, 3], 0.0])
+    T_waist, T_feet = A @ T_waist, A @ T_feet
+    # The session's times fall on file frames here, so everything comes back to the writer's precision.
+    np.testing.assert_allclose(imported.T_world_waist[:, :3, 3], T_waist[:, :3, 3], atol=1e-6)
+    np.testing.assert_allclose(_labels(imported.T_world_waist), _labels(T_waist), atol=1e-4)
+    np.testing.assert_allclose(imported.T_world_foot, T_feet, atol=1e-6)
+    legs = np.einsum("ab,tlkb->tlka", A[:3, :3], motion.legs_world[sub]) + A[:3, 3]
+    np.testing.assert_allclose(imported.legs_world, legs, atol=1e-6)
+    # The waist up to the importer's one constant correction (the clip's mean pelvis tilt is level).
+    waist_err = np.linalg.norm(imported.T_world_waist[:, :3, :3] - T_waist[:, :3, :3], axis=(-1, -2))
+    assert np.max(waist_err) < 2e-3

@@ -565,9 +565,11 @@ def motion_from_clip(
         "shank_length": float(shank * scale),
         "hip_width": float(np.median(np.linalg.norm(hip[:, 0] - hip[:, 1], axis=-1))),
         "foot_length": foot_length,
-        "shoe_size": round(1.5 * (foot_length * 100 + 1.5), 1),  # EU (Paris points), foot + 1.5 cm
+        "shoe_size_eu": round(1.5 * (foot_length * 100 + 1.5), 1),  # Paris points: foot + 1.5 cm
         "ankle_height": ankle_height,
         "pelvis_height": float(np.median(p_pelvis[:, 2])),
+        # Hip joints below the waist origin, along the waist's z (the simulator's `hip_drop`).
+        "hip_drop": float(-np.median(np.einsum("tji,tfj->tfi", R_waist, hip - p_pelvis[:, None])[..., 2])),
     }
     source = {
         "kind": "bvh",
