@@ -84,12 +84,18 @@ class TrackerConfig:
     """Ratio of the blob's principal axes (motion blur stretches markers)."""
     depth_range: tuple[float, float] = (0.2, 3.0)
     min_depth_pixels: int = 3
+    min_depth_fraction: float = 0.15
+    """A blob needs valid depth under at least this fraction of its pixels."""
+    min_height: float = 0.012
+    """Metres above the floor plane below which a blob is taken for floor (markers sit on the shoes)."""
     template_tol: float = 0.025
     """Metres: how far a pairwise marker distance may be from the template's."""
     max_speed: float = 8.0
     """m/s: a candidate further than this (times the time since the marker was last seen) from the
     marker's last position loses against one that is nearer."""
     memory_s: float = 0.25
+    floor_every: int = 30
+    """Frames between floor-normal estimates from depth (only without an IMU channel)."""
     """How long a marker's last position is used for resolving ambiguity."""
 
 
@@ -115,6 +121,9 @@ class TrackerState(NamedTuple):
     """Shape: (2, 3, 3) float64; NaN until seen."""
     last_time: np.ndarray
     """Shape: (2, 3) float64 seconds; -inf until seen."""
+    floor_normal: np.ndarray | None = None
+    """Shape: (3,): the last floor normal estimated from depth (recordings without an IMU)."""
+    floor_normal_frame: int = -(10**9)
 
     @staticmethod
     def initial() -> TrackerState:
@@ -126,15 +135,17 @@ class TrackerState(NamedTuple):
 
 class _Tables(NamedTuple):
     hue_label: np.ndarray  # (256,) uint8: 0 none, 1..6 marker
-    s_min: np.ndarray  # (7,) per label
-    v_min: np.ndarray  # (7,)
+    s_min: np.ndarray  # (256,) uint8 per label (entries past 6 unused)
+    v_min: np.ndarray  # (256,) uint8
+    s_min_coarse: np.ndarray  # (256,) uint8, relaxed for the coarse search
+    v_min_coarse: np.ndarray
 
 
 _TABLE_CACHE: dict[tuple, _Tables] = {}
 
 
-def _tables(colours: Sequence[MarkerColour]) -> _Tables:
-    key = tuple(colours)
+def _tables(colours: Sequence[MarkerColour], relax: float = 1.0) -> _Tables:
+    key = (tuple(colours), relax)
     tables = _TABLE_CACHE.get(key)
     if tables is None:
         if len(colours) != 6:
@@ -147,19 +158,24 @@ def _tables(colours: Sequence[MarkerColour]) -> _Tables:
             take = (dist <= c.hue_tol) & (dist < best) & (h < 180)
             hue_label[take] = k + 1
             best[take] = dist[take]
-        s_min = np.array([255] + [c.s_min for c in colours], np.float64)
-        v_min = np.array([255] + [c.v_min for c in colours], np.float64)
-        tables = _Tables(hue_label, s_min, v_min)
+
+        def lut(values, scale):
+            out = np.full(256, 255, np.uint8)
+            out[1:7] = np.clip(np.asarray(values, np.float64) * scale, 0, 255).astype(np.uint8)
+            return out
+
+        s_min, v_min = [c.s_min for c in colours], [c.v_min for c in colours]
+        tables = _Tables(hue_label, lut(s_min, 1.0), lut(v_min, 1.0), lut(s_min, relax), lut(v_min, relax))
         _TABLE_CACHE[key] = tables
     return tables
 
 
-def _label_image(hsv: np.ndarray, tables: _Tables, relax: float = 1.0) -> np.ndarray:
+def _label_image(hsv: np.ndarray, tables: _Tables, coarse: bool = False) -> np.ndarray:
     """Marker label (0 none, 1..6) of every pixel of an HSV image: one hue lookup, then the label's
-    saturation and value floors."""
+    saturation and value floors (all six thresholds in one pass)."""
     lab = cv2.LUT(hsv[..., 0], tables.hue_label)
-    s_floor = cv2.LUT(lab, np.clip(tables.s_min * relax, 0, 255).astype(np.uint8))
-    v_floor = cv2.LUT(lab, np.clip(tables.v_min * relax, 0, 255).astype(np.uint8))
+    s_floor = cv2.LUT(lab, tables.s_min_coarse if coarse else tables.s_min)
+    v_floor = cv2.LUT(lab, tables.v_min_coarse if coarse else tables.v_min)
     ok = (hsv[..., 1] >= s_floor) & (hsv[..., 2] >= v_floor)
     return np.where(ok, lab, np.uint8(0))
 
@@ -178,17 +194,30 @@ class _Candidate(NamedTuple):
 _KERNEL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
 
 
-def _regions(colour: np.ndarray, tables: _Tables, cfg: TrackerConfig) -> list[tuple[slice, slice]]:
-    """Full-resolution boxes around every coarse detection of any marker colour."""
+def _regions(colour, depth_m, K, tables: _Tables, cfg: TrackerConfig, floor) -> list[tuple[slice, slice]]:
+    """Full-resolution boxes around the coarse detections of any marker colour that are not on the floor
+    and not larger than a marker can look."""
     s = cfg.coarse_step
     h, w = colour.shape[:2]
     small = cv2.resize(colour, (w // s, h // s), interpolation=cv2.INTER_AREA)
-    lab = _label_image(cv2.cvtColor(small, cv2.COLOR_RGB2HSV), tables, cfg.coarse_relax)
-    n, _, stats, _ = cv2.connectedComponentsWithStats((lab > 0).astype(np.uint8), connectivity=8)
+    lab = _label_image(cv2.cvtColor(small, cv2.COLOR_RGB2HSV), tables, coarse=True)
+    mask = lab > 0
+    if floor is not None:  # drop coarse pixels whose depth puts them on the floor (holes stay in)
+        fx, fy, cx, cy = (float(v) for v in K)
+        z = depth_m[s // 2 :: s, s // 2 :: s][: lab.shape[0], : lab.shape[1]]
+        v, u = np.mgrid[s // 2 : h : s, s // 2 : w : s][:, : lab.shape[0], : lab.shape[1]]
+        height = floor[0] * (u - cx) / fx * z + floor[1] * (v - cy) / fy * z + floor[2] * z + floor[3]
+        mask &= (z <= 0) | (height > 0.5 * cfg.min_height)
+    n, _, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    # the largest a marker can look: its disc at the nearest valid depth, stretched by motion blur
+    f_mean = float(np.sqrt(K[0] * K[1]))
+    max_area = np.pi * (f_mean * cfg.marker_radius / cfg.depth_range[0]) ** 2 * cfg.area_ratio[1] / (s * s)
     boxes = []
     pad = s + 2
     for i in range(1, n):
-        x, y, bw, bh, _ = stats[i]
+        x, y, bw, bh, area = stats[i]
+        if area > max_area:
+            continue
         x0, y0 = max(0, x * s - pad), max(0, y * s - pad)
         x1, y1 = min(w, (x + bw) * s + pad), min(h, (y + bh) * s + pad)
         boxes.append([x0, y0, x1, y1])
@@ -214,17 +243,17 @@ def _merge_boxes(boxes: list[list[int]]) -> list[tuple[slice, slice]]:
     return [(slice(b[1], b[3]), slice(b[0], b[2])) for b in boxes]
 
 
-def _candidates(colour, depth_m, K, tables, cfg) -> list[_Candidate]:
+def _candidates(colour, depth_m, K, tables, cfg, floor=None) -> list[_Candidate]:
     fx, fy, cx, cy = (float(v) for v in K)
     r = cfg.marker_radius
     f_mean = float(np.sqrt(fx * fy))
     found: list[_Candidate] = []
-    for ys, xs in _regions(colour, tables, cfg):
+    for ys, xs in _regions(colour, depth_m, K, tables, cfg, floor):
         hsv = cv2.cvtColor(colour[ys, xs], cv2.COLOR_RGB2HSV)  # one conversion for all six markers
         lab = _label_image(hsv, tables)
-        present = np.unique(lab)
+        present = np.flatnonzero(np.bincount(lab.ravel(), minlength=7)[1:7]) + 1
         dep = depth_m[ys, xs]
-        for label in present[present > 0]:
+        for label in present:
             mask = (lab == label).astype(np.uint8)
             mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, _KERNEL)  # fill specular highlights
             mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, _KERNEL)  # drop speckle
@@ -236,11 +265,14 @@ def _candidates(colour, depth_m, K, tables, cfg) -> list[_Candidate]:
                 bx, by, bw, bh = stats[i, :4]
                 sub = comp[by : by + bh, bx : bx + bw] == i
                 z = dep[by : by + bh, bx : bx + bw][sub]
-                z = z[(z >= cfg.depth_range[0]) & (z <= cfg.depth_range[1])]
-                if z.size < cfg.min_depth_pixels:
+                z = z[(z >= cfg.depth_range[0]) & (z <= cfg.depth_range[1])]  # holes (0) drop out here
+                if z.size < max(cfg.min_depth_pixels, cfg.min_depth_fraction * area):
                     continue
-                zm = float(np.median(z))
-                z = z[np.abs(z - zm) <= 3 * r]  # holes are gone already; drop the background behind
+                # the marker is the nearest surface under its colour mask: the mask's rim (colour bleed,
+                # motion blur) may cover the shoe or the floor behind it, never something in front
+                z = np.sort(z)
+                anchor = float(z[len(z) // 5])
+                z = z[(z >= anchor - r) & (z <= anchor + 1.5 * r)]
                 if z.size < cfg.min_depth_pixels:
                     continue
                 zm = float(np.median(z))
@@ -258,6 +290,8 @@ def _candidates(colour, depth_m, K, tables, cfg) -> list[_Candidate]:
                 v = ys.start + cent[i, 1]
                 ray = np.array([(u - cx) / fx, (v - cy) / fy, 1.0])
                 point = ray * zm + ray / np.linalg.norm(ray) * (cfg.depth_offset * r)
+                if floor is not None and float(floor[:3] @ point + floor[3]) < cfg.min_height:
+                    continue  # on the floor: a patch of floor in a marker's colour
                 found.append(_Candidate(int(label) - 1, np.array([u, v]), point, area, disc))
     return found
 
@@ -364,14 +398,45 @@ def track_frame(
     state unchanged, with `Detection.problem` saying why."""
     if not frame.usable:
         return _nothing(frame.problem), state
-    tables = _tables(config.colours)
+    tables = _tables(config.colours, config.coarse_relax)
     depth_m = frame.depth_m()
-    cands = _candidates(frame.colour, depth_m, frame.intrinsics, tables, config)
+    normal, normal_frame = frame.floor_normal_camera, state.floor_normal_frame
+    if normal is None:
+        normal = state.floor_normal
+        if normal is None or frame.index - normal_frame >= config.floor_every:
+            estimate = estimate_floor_normal(depth_m, frame.intrinsics)
+            if estimate is not None:
+                normal, normal_frame = estimate, frame.index
+    floor = None if normal is None else floor_plane(depth_m, frame.intrinsics, normal)
+    cands = _candidates(frame.colour, depth_m, frame.intrinsics, tables, config, floor)
     markers, visible, pixels, ambiguous = _choose(cands, state, frame.timestamp, template, config)
     last_position = np.where(visible[..., None], markers, state.last_position)
     last_time = np.where(visible, frame.timestamp, state.last_time)
     det = Detection(markers.astype(np.float32), visible, pixels.astype(np.float32), ambiguous, "")
-    return det, TrackerState(last_position, last_time)
+    if frame.floor_normal_camera is None:
+        return det, TrackerState(last_position, last_time, normal, normal_frame)
+    return det, TrackerState(last_position, last_time, state.floor_normal, state.floor_normal_frame)
+
+
+def floor_plane(depth_m: np.ndarray, intrinsics, normal: np.ndarray, step: int = 8) -> np.ndarray | None:
+    """The floor plane (n, d) with n . p + d = 0 (n up, toward the camera) from the floor normal and one
+    depth image: the floor is the farthest large surface along -n, so its offset is found among the
+    farthest tenth of the (subsampled) points. None when there is too little depth."""
+    fx, fy, cx, cy = (float(v) for v in intrinsics)
+    z = depth_m[::step, ::step]
+    v, u = np.mgrid[0 : depth_m.shape[0] : step, 0 : depth_m.shape[1] : step]
+    ok = z > 0
+    if ok.sum() < 20:
+        return None
+    n = np.asarray(normal, np.float64)
+    n = n / np.linalg.norm(n)
+    zz = z[ok]
+    below = -(
+        (u[ok] - cx) / fx * zz * n[0] + (v[ok] - cy) / fy * zz * n[1] + zz * n[2]
+    )  # depth below the camera
+    far = float(np.percentile(below, 90))
+    near_floor = below[np.abs(below - far) < 0.03]
+    return np.array([*n, float(np.median(near_floor))])
 
 
 def _nothing(problem: str) -> Detection:
@@ -496,7 +561,7 @@ def calibrate_colours(
     percentiles with margins), each hue range kept clear of the neighbouring markers' hues."""
     wide = tuple(dataclasses.replace(c, hue_tol=15.0, s_min=60.0, v_min=25.0) for c in config.colours)
     wide_cfg = dataclasses.replace(config, colours=wide, area_ratio=(0.1, 6.0))
-    tables = _tables(wide)
+    tables = _tables(wide, config.coarse_relax)
     samples: list[list[np.ndarray]] = [[] for _ in range(6)]
     n_frames = 0
     for frame in frames:
