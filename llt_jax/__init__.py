@@ -4,11 +4,17 @@ Markers on the shoes -> foot poses (`fit_feet`) -> features -> Lower Limb Transf
 velocity and turn -> integrated trunk trajectory. Batching: geometry broadcasts over leading axes.
 """
 
+from . import vision as vision  # the OpenCV front end (numpy at this boundary)
 from ._numerics import safe_arctan2 as safe_arctan2
 from ._numerics import safe_div as safe_div
 from ._numerics import safe_norm as safe_norm
 from ._numerics import safe_normalize as safe_normalize
 from ._numerics import wrap_angle as wrap_angle
+from ._recording import Frame as Frame
+from ._recording import FrameSource as FrameSource
+from ._recording import RecordingWriter as RecordingWriter
+from ._recording import open_recording as open_recording
+from ._recording import write_recording as write_recording
 from ._rotations import floor_frame as floor_frame
 from ._rotations import invert_transform as invert_transform
 from ._rotations import make_transform as make_transform
