@@ -61,6 +61,10 @@ def test_soles_stay_above_the_floor_and_legs_fit(ten_minutes):
     ahead = m.T_world_foot[:, :, :2, 3] - m.T_world_waist[:, None, :2, 3]
     assert np.linalg.norm(ahead, axis=-1).max() < 0.75 * m.subject["leg_length"]
     np.testing.assert_allclose(legs[:, :, 2], m.T_world_foot[:, :, :3, 3])
+    for R in (m.T_world_waist[:, :3, :3], m.T_world_foot[:, :, :3, :3]):
+        RtR = np.swapaxes(R, -1, -2) @ R
+        np.testing.assert_allclose(RtR, np.broadcast_to(np.eye(3), RtR.shape), atol=1e-9)
+        np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-9)
 
 
 def test_every_segment_class_in_ten_minutes(ten_minutes):
@@ -218,3 +222,37 @@ def test_sharp_turns_match_real_turn_profiles(ten_minutes, population):
     assert 55.0 < peak < 90.0  # real: 67 (left) / 72 (right) deg/s
     assert 1.5 < above < 2.6  # real: 1.93 / 1.97 s above 15 deg/s
     assert 80.0 < angle < 115.0  # real: main turn 85 / 88 deg, clip total 92 / 94 deg
+
+
+def test_reference_numbers_are_those_of_gait_stats(shared_data):
+    """GAIT_REFERENCE above copies GAIT-STATS.md; check the copy against the file itself."""
+    text = (shared_data / "bandai-walk" / "GAIT-STATS.md").read_text()
+
+    def medians(row_label: str, occurrence: int) -> list[float]:
+        rows = [line for line in text.splitlines() if line.startswith(f"| {row_label} |")]
+        cells = rows[occurrence].strip("|").split("|")[1:]
+        return [float(c.split("[")[0]) for c in cells if "[" in c]
+
+    gait = medians("**walk all**", 0)  # speed, cadence, step length, width, stance, double support, ...
+    swing = medians("**walk all**", 1)  # toe peak, ankle peak, mid-swing toe, pitch HS, TO, range, toe-out
+    pelvis = medians("**all**", 0)  # bob, sway, yaw sway, ...
+    expected = {
+        "speed": gait[0],
+        "cadence": gait[1],
+        "step_length": gait[2],
+        "step_width": gait[3],
+        "stance_fraction": gait[4],
+        "double_support": gait[5],
+        "pitch_hs": swing[3],
+        "pitch_to": swing[4],
+        "pitch_range": swing[5],
+        "toe_out_left": swing[6],
+        "toe_out_right": swing[7],
+        "bob": pelvis[0],
+        "sway": pelvis[1],
+        "yaw_sway": pelvis[2],
+    }
+    for key, value in expected.items():
+        assert GAIT_REFERENCE[key][0] == pytest.approx(value), key
+    assert GAIT_REFERENCE["toe_peak"][0] == pytest.approx(swing[0] - 0.042)
+    assert GAIT_REFERENCE["ankle_peak"][0] == pytest.approx(swing[1] - 0.117)

@@ -25,6 +25,7 @@ Batching: numpy over frames; float64 inside, poses returned as float64 (sessions
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterator
 from typing import Any, NamedTuple
@@ -164,10 +165,9 @@ def sample_commands(rng: np.random.Generator, n_frames: int, fps: float, subject
     act = np.zeros(n_frames, np.int8)
     walk_gain = np.zeros(n_frames)  # where slow random wandering of speed and heading applies
     pref = subject["preferred_speed"]
-    i, name, speed = 0, "stand", 0.0
-    i_first = int(rng.uniform(1.0, 3.0) * fps)
-    act[:i_first] = ACTIVITIES.index("stand")
-    i = i_first
+    name, speed = "stand", 0.0
+    i = int(rng.uniform(1.0, 3.0) * fps)  # every session starts standing
+    act[:i] = ACTIVITIES.index("stand")
     while i < n_frames:
         names, weights = _NEXT[name]
         p = np.asarray(weights, float)
@@ -289,7 +289,6 @@ def plan_footsteps(path_xy: np.ndarray, psi: np.ndarray, cmd: Commands, fps: flo
     need = (np.abs(cmd.v_fwd) > 0.05) | (np.abs(cmd.v_lat) > 0.04) | (np.abs(cmd.omega) > 0.12)
     idx = np.where(need, np.arange(n), n)
     next_need = np.minimum.accumulate(idx[::-1])[::-1]
-    psi_unwrapped = psi  # already continuous (integrated)
 
     def at(t: float) -> tuple[float, float, float]:
         k = min(max(t * fps, 0.0), n - 1.0)
@@ -297,7 +296,7 @@ def plan_footsteps(path_xy: np.ndarray, psi: np.ndarray, cmd: Commands, fps: flo
         i1 = min(i0 + 1, n - 1)
         a = k - i0
         xy = path_xy[i0] * (1 - a) + path_xy[i1] * a
-        return float(xy[0]), float(xy[1]), float(psi_unwrapped[i0] * (1 - a) + psi_unwrapped[i1] * a)
+        return float(xy[0]), float(xy[1]), float(psi[i0] * (1 - a) + psi[i1] * a)  # psi is continuous
 
     def foothold(t: float, f: int) -> tuple[float, float, float]:
         x, y, h = at(t)
@@ -479,6 +478,9 @@ def feet_trajectories(steps: Footsteps, periods: np.ndarray, n: int, fps: float,
         sx = x0 + (x1 - x0) * m_h
         sy = y0 + (y1 - y0) * m_h
         syaw = yaw[j] + (yaw[jn] - yaw[j]) * _minjerk(1.2 * s)
+        # The swing foot passes the stance foot slightly outward (2 cm at mid-swing).
+        bulge = (1.0 if f == 0 else -1.0) * 0.02 * np.sin(np.pi * s)
+        sx, sy = sx - np.sin(syaw) * bulge, sy + np.cos(syaw) * bulge
         # Pitch: toes keep dropping just after toe off, then lift to the heel-strike angle.
         spitch = (
             p0
@@ -871,18 +873,12 @@ def simulate_session(
         "spawn_key": list(ss.spawn_key),
         "minutes": float(minutes),
         "fps": float(fps),
-        "noise": dataclasses_asdict(noise),
+        "noise": dataclasses.asdict(noise),
         **(source_extra or {}),
     }
     return build_session(
         motion, rig, template, rng, smoothing_window=smoothing_window, source=source, noise=noise
     )
-
-
-def dataclasses_asdict(obj: Any) -> dict[str, Any]:
-    import dataclasses
-
-    return dataclasses.asdict(obj)
 
 
 def iter_sessions(
