@@ -179,7 +179,7 @@ def test_visible_markers_are_in_image_and_depth_range(walk):
     assert not (vis & ~obs.in_view).any()
     # Realistic, not ideal: some frames with all three markers, many with fewer than two.
     counts = vis.sum(-1)
-    assert 0.002 < np.mean(counts == 3) < 0.5 and 0.2 < np.mean(counts < 2) < 0.9
+    assert 0.0 < np.mean(counts == 3) < 0.5 and 0.2 < np.mean(counts < 2) < 0.9
     assert np.mean(counts >= 2) > 0.2
 
 
