@@ -73,9 +73,9 @@ def main() -> int:
 
 def _phases(files) -> None:
     from kinematics import read_bvh
-    from training.bvh_import import _build_session_bucketed, clip_seed, motion_from_clip
+    from training.bvh_import import clip_seed, motion_from_clip
     from training.camera import sample_rig, shoe_template
-    from training.session import save_session
+    from training.session import build_session, save_session
 
     totals = {"parse": 0.0, "fk + motion": 0.0, "camera + session": 0.0, "save": 0.0}
     with tempfile.TemporaryDirectory() as out:
@@ -88,7 +88,7 @@ def _phases(files) -> None:
             rng = clip_seed(0, f.name)
             rig = sample_rig(rng)
             template = shoe_template(motion.subject["foot_length"], motion.subject["ankle_height"], rng=rng)
-            session = _build_session_bucketed(motion, rig, template, rng, 0, motion.source, None)
+            session = build_session(motion, rig, template, rng, source=motion.source)
             t3 = time.perf_counter()
             save_session(pathlib.Path(out) / f"{f.stem}.npz", session)
             t4 = time.perf_counter()

@@ -620,7 +620,7 @@ def session_from_bvh(
     format 1; `training.session.save_session` writes it) and the motion.
     """
     from training.camera import sample_rig, shoe_template
-    from training.session import validate_session
+    from training.session import build_session, validate_session
 
     path = pathlib.Path(path)
     clip = read_bvh(path)
@@ -631,49 +631,12 @@ def session_from_bvh(
     source = dict(motion.source)
     source["seed"] = int(seed)
     source["sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
-    session = _build_session_bucketed(motion, rig, template, rng, smoothing_window, source, noise)
+    session = build_session(
+        motion, rig, template, rng, smoothing_window=smoothing_window, source=source, noise=noise
+    )
     session["toes_world"] = motion.toes_world.astype(np.float32)
     validate_session(session, name=str(path))
     return session, motion
-
-
-LENGTH_BUCKET = 128
-
-
-def _build_session_bucketed(motion, rig, template, rng, smoothing_window, source, noise):
-    """`build_session` on the motion padded to a multiple of `LENGTH_BUCKET` frames, then cut back.
-
-    `build_session` takes the labels with eager JAX ops, which compile once per clip length (about 2 s
-    each here); clips of a hundred lengths would spend minutes compiling. Padding with copies of the last
-    pose keeps the shapes to a few buckets and changes no label (label i needs frames i and i + 1 only;
-    the smoothed heading pads its edges with the last value anyway). The padded frames are dropped and
-    the last real frame's label is marked invalid again.
-    """
-    from training.session import build_session
-
-    n = motion.num_frames
-    padded_n = -(-n // LENGTH_BUCKET) * LENGTH_BUCKET
-
-    def pad(x: np.ndarray) -> np.ndarray:
-        return np.concatenate([x, np.repeat(x[-1:], padded_n - n, axis=0)], axis=0)
-
-    padded = dataclasses.replace(
-        motion,
-        T_world_waist=pad(motion.T_world_waist),
-        T_world_foot=pad(motion.T_world_foot),
-        legs_world=pad(motion.legs_world),
-        toes_world=pad(motion.toes_world),
-        segment=pad(motion.segment),
-    )
-    session = build_session(
-        padded, rig, template, rng, smoothing_window=smoothing_window, source=source, noise=noise
-    )
-    for key, value in session.items():
-        if value.ndim and value.shape[0] == padded_n and key != "template":
-            session[key] = value[:n].copy()
-    session["labels"][-1] = 0.0
-    session["label_valid"][-1] = False
-    return session
 
 
 # ------------------------------------------------------------------------------------------ batches
@@ -793,8 +756,9 @@ def import_files(
 ) -> ImportReport:
     """Import BVH files into session files `out_dir/<file stem>.npz`; bad files are reported and skipped.
 
-    `workers` > 1 imports in that many processes (each compiles its own label function once per length
-    bucket). Progress is a tqdm bar on stderr when `progress`.
+    `workers` > 1 imports in that many processes (spawned; each imports JAX and compiles the label
+    function once, so it pays off only for large batches on idle cores). Progress is a tqdm bar on
+    stderr when `progress`.
     """
     import time
 
