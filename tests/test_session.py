@@ -147,9 +147,11 @@ def test_llt_simulate_writes_validated_sessions_and_summary(tmp_path, capsys):
     assert sum(summary["minutes_per_segment"].values()) == pytest.approx(0.4)
     for foot in ("left", "right"):
         assert sum(summary["visibility"][foot].values()) == pytest.approx(1.0)
+    assert (out / "summary.png").stat().st_size > 10_000  # the preview figure
     first = files[0].read_bytes()
-    assert main(argv + ["--out", str(tmp_path / "again")]) == 0
+    assert main(argv + ["--out", str(tmp_path / "again"), "--no-plot"]) == 0
     assert (tmp_path / "again" / "sim_3_000.npz").read_bytes() == first  # same seed, identical files
+    assert not (tmp_path / "again" / "summary.png").exists()
     with zipfile.ZipFile(files[0]) as zf:
         assert all(info.date_time == (1980, 1, 1, 0, 0, 0) for info in zf.infolist())
 

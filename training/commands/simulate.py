@@ -13,7 +13,8 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
         description=(
             "Generate sessions from the procedural walker observed by a simulated waist-mounted depth "
             "camera (docs/simulator.md). Writes DIR/sim_<seed>_<i>.npz and DIR/summary.json (minutes per "
-            "segment class, per-foot fractions of frames with 3, 2 and fewer visible markers). "
+            "segment class, per-foot fractions of frames with 3, 2 and fewer visible markers) and a "
+            "preview figure DIR/summary.png. "
             "The same seed gives identical files."
         ),
     )
@@ -30,8 +31,54 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
         default=0,
         help="label heading low-pass window in frames (0 = raw heading, the default; ~28 = one gait cycle)",
     )
+    parser.add_argument(
+        "--no-plot", dest="plot", action="store_false", help="do not write DIR/summary.png (a preview figure)"
+    )
     parser.set_defaults(func=run)
     return parser
+
+
+def _plot(path, first: dict, summary: dict) -> None:
+    """A preview: the first session's path by segment class, its visibility over a minute, and totals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from training.session import SEGMENT_NAMES
+
+    fig, ax = plt.subplots(1, 3, figsize=(16, 5))
+    xy = first["T_world_waist"][:, :2, 3]
+    seg = first["segment"]
+    for k, name in enumerate(SEGMENT_NAMES):
+        sel = seg == k
+        ax[0].scatter(xy[sel, 0], xy[sel, 1], s=1, label=name)
+    ax[0].set_aspect("equal")
+    ax[0].set_title("first session: waist path by segment")
+    ax[0].set_xlabel("x (m)")
+    ax[0].set_ylabel("y (m)")
+    ax[0].legend(markerscale=8, fontsize=8)
+    fps = float(first["fps"])
+    n = min(len(seg), int(60 * fps))
+    t = np.arange(n) / fps
+    counts = first["marker_visible"][:n].sum(-1)
+    ax[1].step(t, counts[:, 0] + 0.05, where="post", label="left", lw=0.8)
+    ax[1].step(t, counts[:, 1] - 0.05, where="post", label="right", lw=0.8)
+    ax[1].set_yticks([0, 1, 2, 3])
+    ax[1].set_xlabel("time (s)")
+    ax[1].set_title("visible markers per foot, first minute")
+    ax[1].legend(fontsize=8)
+    names = list(summary["minutes_per_segment"])
+    ax[2].bar(names, [summary["minutes_per_segment"][k] for k in names])
+    vis = summary["visibility"]
+    ax[2].set_title(
+        "minutes per segment; >= 2 markers: "
+        f"L {vis['left']['3'] + vis['left']['2']:.0%}, R {vis['right']['3'] + vis['right']['2']:.0%}"
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -60,8 +107,10 @@ def run(args: argparse.Namespace) -> int:
     counts = {foot: {"3": 0.0, "2": 0.0, "fewer": 0.0} for foot in ("left", "right")}
     frames = 0
     stream = iter_sessions(args.minutes, args.seed, args.fps, sessions, args.smoothing_window)
+    first = None
     for i, session in enumerate(tqdm(stream, total=sessions, desc="simulate", unit="session")):
         path = save_session(out / f"sim_{args.seed}_{i:03d}.npz", session)
+        first = session if first is None else first
         stats = session_stats(session)
         per_session.append({"file": path.name, **stats})
         for name, value in stats["minutes_per_segment"].items():
@@ -91,4 +140,7 @@ def run(args: argparse.Namespace) -> int:
     for foot, fr in summary["visibility"].items():
         print(f"{foot:5s} foot: 3 markers {fr['3']:.1%}, 2 markers {fr['2']:.1%}, fewer {fr['fewer']:.1%}")
     print(f"summary: {out / 'summary.json'}")
+    if args.plot and first is not None:
+        _plot(out / "summary.png", first, summary)
+        print(f"preview: {out / 'summary.png'}")
     return 0
