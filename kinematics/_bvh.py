@@ -449,7 +449,7 @@ def read_bvh(path: str | os.PathLike) -> BvhClip:
     """Read a BVH file. FileNotFoundError if absent; ValueError naming the file and line when malformed."""
     path = pathlib.Path(path)
     try:
-        text = path.read_text(encoding="utf-8", errors="replace")
+        text = path.read_text(encoding="utf-8-sig", errors="replace")  # -sig: drop a byte-order mark
     except IsADirectoryError:
         raise ValueError(f"{path}: is a directory, not a BVH file") from None
     return parse_bvh(text, source=str(path))

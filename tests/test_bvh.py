@@ -297,3 +297,10 @@ def test_reads_a_bandai_clip_whose_position_channels_carry_the_offsets(shared_da
     T2, _ = bvh_forward_kinematics(again.skeleton, *bvh_local_poses(again))
     idx = [again.skeleton.names.index(n) for n in names]
     np.testing.assert_allclose(T2[:, idx][..., :3, 3], T[..., :3, 3], atol=1e-3)
+
+
+def test_byte_order_mark_and_crlf_line_ends_are_read(tmp_path):
+    path = tmp_path / "windows.bvh"
+    path.write_bytes(b"\xef\xbb\xbf" + SIMPLE.replace("\n", "\r\n").encode())
+    clip = read_bvh(path)
+    assert clip.skeleton.names == ("Hips", "Leg") and clip.num_frames == 2

@@ -461,6 +461,18 @@ def test_command_imports_good_files_and_reports_the_corrupt_one(tmp_path, capsys
     assert "no such file or folder" in capsys.readouterr().err
     assert main(["import-bvh", str(src), "--out", str(out), "--joints", "hip_l"]) == 2
     assert "role=Joint" in capsys.readouterr().err
+    # An explicit mapping from a JSON file: the toe point becomes the toe joint's End Site.
+    mapping = tmp_path / "map.json"
+    mapping.write_text(json.dumps({"toe_l": "Toes_L/End Site"}))
+    out2 = tmp_path / "out2"
+    assert (
+        main(
+            ["import-bvh", str(src / "a.bvh"), "--out", str(out2), "--no-progress", "--joints", str(mapping)]
+        )
+        == 0
+    )
+    source = json.loads(str(load_session(out2 / "a.npz")["source"]))
+    assert source["joint_mapping"]["toe_l"] == "Toes_L/End Site"
 
 
 # ------------------------------------------------------------------------------------------ real clips

@@ -555,19 +555,22 @@ def motion_from_clip(
     toes_world = anchor(toe)
     segment = segment_classes(T_world_waist, fps)
 
-    # Subject: segment lengths in metres; ankle height on flat stance; foot length from the leg (anthropometry).
+    # Subject: segment lengths in metres; ankle height on flat stance. The skeleton's toe joint does not
+    # give the shoe's length, so it follows from the leg as in the simulator (training/simulator.py,
+    # sample_subject: hip-to-ankle 0.475 x height, shoe = 0.152 x height + 1.5 cm).
     leg_length = float((thigh + shank) * scale)
     ankle_height = float(np.median(np.percentile(ankle[..., 2], 10, axis=0)))
-    foot_length = 0.31 * leg_length  # Drillis & Contini: foot 0.152 H, hip-to-ankle 0.491 H
+    foot_length = 0.152 * leg_length / 0.475 + 0.015
     subject = {
         "leg_length": leg_length,
         "thigh_length": float(thigh * scale),
         "shank_length": float(shank * scale),
         "hip_width": float(np.median(np.linalg.norm(hip[:, 0] - hip[:, 1], axis=-1))),
         "foot_length": foot_length,
-        "shoe_size_eu": round(1.5 * (foot_length * 100 + 1.5), 1),  # Paris points: foot + 1.5 cm
+        "shoe_size_eu": round(1.5 * ((foot_length - 0.015) * 100.0 + 1.5) * 2.0) / 2.0,  # Paris points
         "ankle_height": ankle_height,
         "pelvis_height": float(np.median(p_pelvis[:, 2])),
+        "body_height": leg_length / 0.475,
         # Hip joints below the waist origin, along the waist's z (the simulator's `hip_drop`).
         "hip_drop": float(-np.median(np.einsum("tji,tfj->tfi", R_waist, hip - p_pelvis[:, None])[..., 2])),
     }
@@ -728,6 +731,9 @@ def _import_one(job: tuple[str, str, dict[str, Any]]) -> tuple[str, dict[str, An
         save_session(out, session)
     except Exception as err:  # one bad file must not stop the batch: report it and go on
         reason = str(err) if isinstance(err, ValueError | OSError) else f"{type(err).__name__}: {err}"
+        # The summary names the file already: "f.bvh:155: truncated ..." -> "line 155: truncated ...".
+        if reason.startswith(src):
+            reason = re.sub(r"^:(\d+):", r"line \1:", reason[len(src) :]).lstrip(": ")
         return src, None, reason
     stats = session_stats(session)
     visible = (np.asarray(session["marker_visible"]).sum(-1) >= 2).mean(0)
