@@ -254,3 +254,31 @@ def test_observe_rejects_bad_shapes():
     m.T_world_foot = m.T_world_foot[:, :1]
     with pytest.raises(ValueError, match="T_world_foot"):
         cam.observe(m, cam.shoe_template(), cam.CameraRig.default(), np.random.default_rng(0))
+
+
+def test_fitting_the_observed_markers_recovers_the_true_feet():
+    """End to end with llt_jax.fit_feet: the template, marker and frame conventions agree."""
+    import jax.numpy as jnp
+
+    from llt_jax import fit_feet
+
+    s = sim.simulate_session(3, 0.5)
+    fit = fit_feet(
+        jnp.asarray(s["markers"]),
+        jnp.asarray(s["marker_visible"]),
+        jnp.asarray(s["template"]),
+        jnp.asarray(s["floor_normal_camera"]),
+    )
+    T_world_camera = s["T_world_waist"].astype(np.float64) @ s["T_waist_camera"].astype(np.float64)
+    T_camera_foot = np.linalg.inv(T_world_camera)[:, None] @ s["T_world_foot"].astype(np.float64)
+    kind = np.asarray(fit.fit_kind)
+    err_t = np.linalg.norm(np.asarray(fit.t_camera_foot) - T_camera_foot[..., :3, 3], axis=-1)
+    R_err = np.swapaxes(np.asarray(fit.R_camera_foot), -1, -2) @ T_camera_foot[..., :3, :3]
+    err_deg = np.degrees(np.arccos(np.clip((np.trace(R_err, axis1=-2, axis2=-1) - 1) / 2, -1, 1)))
+    counts = s["marker_visible"].sum(-1)
+    assert np.all((kind == 2) == (counts == 3))
+    assert np.mean(kind == 1) > 0.15 and np.all(counts[kind == 1] == 2)
+    for k in (1, 2):  # 2 markers: planar fit (feet pitched in the rockers are its known error)
+        sel = kind == k
+        assert sel.any()
+        assert np.median(err_t[sel]) < 0.006 and np.median(err_deg[sel]) < 5.0, k
