@@ -13,7 +13,7 @@ Public API (signatures are kept stable; others build on them):
   (640x480, 69 x 42 degree colour field of view, depth 0.2-3 m, 0.10 m in front of the belt, which
   is 0.18 m in front of the pelvis origin);
   `CameraRig.from_fov(h_fov_deg, v_fov_deg, ...)` builds other pinholes; `rig.project(p_camera)`.
-- `sample_rig(rng, base=None) -> CameraRig`: per-session jitter of mount pitch/roll/yaw (a few degrees),
+- `sample_rig(rng, base=None, pitch_down_deg=85.0, forward=0.18) -> CameraRig`: per-session jitter of mount pitch/roll/yaw (a few degrees),
   offset (centimetres) and intrinsics (about 1 %).
 - `shoe_template(foot_length=0.26, ankle_height=0.09, rng=None, jitter=0.004) -> (2, 3, 3)` marker
   positions in each foot frame (marker 0 toe box, 1 lateral mid-foot, 2 heel; left/right mirrored in y).
