@@ -356,7 +356,7 @@ def _resolve(group, f, k, by_label, state, t, template, cfg) -> list[_Candidate]
         return group
     order = np.argsort(score)
     best, second = score[order[0]], score[order[1]]
-    if best < 1.0 and second > best + 1.0:
+    if best < 1.0 and second > 2.0 * best + 0.25:  # a clear winner, in reach
         return [group[order[0]]]
     return group
 
