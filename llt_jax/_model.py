@@ -281,7 +281,7 @@ def read_checkpoint_meta(directory: str | pathlib.Path, step: int | None = None)
     import orbax.checkpoint as ocp
 
     directory = pathlib.Path(directory).resolve()
-    with ocp.CheckpointManager(directory, options=ocp.CheckpointManagerOptions(read_only=True)) as mngr:
+    with ocp.CheckpointManager(directory, options=ocp.CheckpointManagerOptions(create=False)) as mngr:
         step = mngr.latest_step() if step is None else step
         if step is None:
             raise FileNotFoundError(f"no checkpoint found in {directory}")
@@ -304,7 +304,7 @@ def restore_items(directory: str | pathlib.Path, step: int, abstract: dict[str, 
     directory = pathlib.Path(directory).resolve()
     where = directory / str(step)
     args = {name: ocp.args.StandardRestore(tree) for name, tree in abstract.items()}
-    with ocp.CheckpointManager(directory, options=ocp.CheckpointManagerOptions(read_only=True)) as mngr:
+    with ocp.CheckpointManager(directory, options=ocp.CheckpointManagerOptions(create=False)) as mngr:
         try:
             restored = mngr.restore(step, args=ocp.args.Composite(**args))
         except Exception as err:
@@ -326,5 +326,9 @@ def restore_params(path: str | pathlib.Path) -> tuple[LLTConfig, Any]:
     step, meta = read_checkpoint_meta(directory, step)
     config = LLTConfig.from_dict(meta["model_config"])
     _, abstract = abstract_params(config)
+    one_device = jax.sharding.SingleDeviceSharding(jax.devices()[0])  # whatever the training run used
+    abstract = jax.tree_util.tree_map(
+        lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=one_device), abstract
+    )
     params = restore_items(directory, step, {"params": abstract}, meta)["params"]
     return config, params

@@ -161,7 +161,19 @@ def evaluate_windows(
         rows = starts[i : i + batch_size]
         batch = gather(frames, np.pad(rows, (0, batch_size - len(rows)), mode="edge"), model_config.window)
         batch["label_valid"][len(rows) :] = False  # padding rows (one compiled shape) count for nothing
-        sums += np.asarray(_eval_step(model_config, turn_weight, params, batch))
+        feats, vis = _features(batch)
+        sums += np.asarray(
+            _eval_step(
+                model_config,
+                turn_weight,
+                params,
+                feats,
+                vis,
+                batch["labels"],
+                batch["label_valid"],
+                batch["dt"],
+            )
+        )
     count = max(sums[3], 1.0)
     return {
         "val_loss": sums[0] / count,
@@ -170,40 +182,46 @@ def evaluate_windows(
     }
 
 
+# The rigid fit and the network are compiled separately: one program with both takes several times longer
+# to compile on the CPU than the two apart, and the fit is shared by training and evaluation.
+_features = jax.jit(features_of)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _augmented_features(augment_config: AugmentConfig, key: jax.Array, batch):
+    return features_of(augment(key, batch, augment_config))
+
+
 @functools.partial(jax.jit, static_argnums=(0, 1))
-def _eval_step(model_config: LLTConfig, turn_weight: float, params, batch):
-    feats, vis = features_of(batch)
+def _eval_step(model_config: LLTConfig, turn_weight: float, params, feats, vis, labels, valid, dt):
     pred = _apply_for(model_config)(params, feats, vis)
-    terms = llt_loss(
-        pred, batch["labels"], batch["label_valid"], batch["dt"], model_config.label_scale, turn_weight
-    )
-    valid = batch["label_valid"].astype(pred.dtype)
-    speed_err = jnp.abs(
-        jnp.linalg.norm(pred[..., :2], axis=-1) - jnp.linalg.norm(batch["labels"][..., :2], axis=-1)
-    )
-    turn_err = jnp.abs(pred[..., 2] - batch["labels"][..., 2]) / batch["dt"]
+    terms = llt_loss(pred, labels, valid, dt, model_config.label_scale, turn_weight)
+    valid = valid.astype(pred.dtype)
+    speed_err = jnp.abs(jnp.linalg.norm(pred[..., :2], axis=-1) - jnp.linalg.norm(labels[..., :2], axis=-1))
+    turn_err = jnp.abs(pred[..., 2] - labels[..., 2]) / dt
     n = jnp.sum(valid)
     return jnp.stack([terms.total * n, jnp.sum(speed_err * valid), jnp.sum(turn_err * valid), n])
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2), donate_argnums=3)
-def _train_step(model_config: LLTConfig, config: TrainConfig, total_steps: int, state: TrainState, batch):
-    """One optimiser step on a (sharded) batch of windows: augment, fit the feet, loss, Adam update."""
-    key = jax.random.fold_in(jax.random.key(config.seed), state.step)
-    batch = augment(key, batch, config.augment)
-    feats, vis = features_of(batch)
+def _train_step(
+    model_config: LLTConfig,
+    config: TrainConfig,
+    total_steps: int,
+    state: TrainState,
+    feats,
+    vis,
+    labels,
+    valid,
+    dt,
+):
+    """One optimiser step on a (sharded) batch of windows: loss, gradient, Adam update."""
     apply_fn = _apply_for(model_config)
 
     def loss_fn(params):
         pred = apply_fn(params, feats, vis)
         terms = llt_loss(
-            pred,
-            batch["labels"],
-            batch["label_valid"],
-            batch["dt"],
-            model_config.label_scale,
-            config.turn_weight,
-            config.drift_weight,
+            pred, labels, valid, dt, model_config.label_scale, config.turn_weight, config.drift_weight
         )
         return terms.total, terms
 
@@ -354,9 +372,22 @@ def train(
         dynamic_ncols=True,
     )
     stopped = "finished"
+    base_key = jax.random.key(config.seed)
     losses, t_window, n_window = [], time.monotonic(), 0
     while step < end:
-        state, terms = _train_step(model_config, config, total_steps, state, device_batch(step))
+        batch = device_batch(step)
+        feats, vis = _augmented_features(config.augment, jax.random.fold_in(base_key, step), batch)
+        state, terms = _train_step(
+            model_config,
+            config,
+            total_steps,
+            state,
+            feats,
+            vis,
+            batch["labels"],
+            batch["label_valid"],
+            batch["dt"],
+        )
         step += 1
         losses.append(terms)
         n_window += config.batch_size

@@ -1,0 +1,224 @@
+"""The trainer (issue 5): smoke run, checkpoints (restore, checksum, config mismatch), resume after a kill,
+two devices, two processes on localhost. Tiny models and few steps; synthetic sessions from
+test_train_data, real simulator sessions where the command line reads files.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import jax
+import numpy as np
+import pytest
+from test_train_data import synthetic_session
+
+from llt_jax import LLTConfig, load_model
+from training.train import TrainConfig, train
+from training.windows import AugmentConfig, frames_from_sessions
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+TINY = LLTConfig(window=10, d_foot=8, foot_layers=1, fusion_layers=1, heads=2, mlp_hidden=8)
+CONFIG = TrainConfig(
+    batch_size=8,
+    epochs=2,
+    stride=5,
+    eval_every=4,
+    warmup_steps=2,
+    learning_rate=3e-3,
+    augment=AugmentConfig(0.002, 0.05, 0.2, 4),
+)
+TINY_FLAGS = [
+    "--window",
+    "10",
+    "--d-foot",
+    "8",
+    "--foot-layers",
+    "1",
+    "--fusion-layers",
+    "1",
+    "--heads",
+    "2",
+    "--mlp-hidden",
+    "8",
+    "--batch-size",
+    "8",
+    "--epochs",
+    "2",
+    "--eval-every",
+    "4",
+    "--stride",
+    "5",
+]
+
+
+@pytest.fixture(scope="module")
+def frames():
+    sessions = [synthetic_session(i, 100) for i in range(3)]
+    return frames_from_sessions(sessions[:2], ["a", "b"]), frames_from_sessions(sessions[2:], ["c"])
+
+
+def _params(directory):
+    return jax.tree_util.tree_leaves(load_model(directory)[1])
+
+
+def test_train_saves_a_checkpoint_that_load_model_reads(frames, tmp_path):
+    train_frames, val_frames = frames
+    records = []
+    result = train(
+        train_frames, val_frames, tmp_path / "ck", TINY, CONFIG, progress=False, log=records.append
+    )
+    # 2 sessions x 19 windows = 38 windows, 4 batches of 8 per epoch, 2 epochs.
+    assert result["step"] == 8 and result["stopped"] == "finished"
+    assert {"val_loss", "val_speed_mae_mps", "samples_per_s"} <= set(records[-1])
+    apply_fn, params, config = load_model(tmp_path / "ck")
+    assert config == TINY
+    feats = np.zeros((2, 10, 2, 9), np.float32)
+    assert jax.jit(apply_fn)(params, feats, np.ones((2, 10, 2), bool)).shape == (2, 10, 3)
+    # An existing run is never overwritten silently; another config is refused with the directory named.
+    with pytest.raises(ValueError, match="already holds a checkpoint"):
+        train(train_frames, val_frames, tmp_path / "ck", TINY, CONFIG, progress=False)
+    other = LLTConfig(window=10, d_foot=8, foot_layers=1, fusion_layers=1, heads=2, mlp_hidden=16)
+    with pytest.raises(ValueError, match=r"ck was written with another model config \(mlp_hidden"):
+        train(train_frames, val_frames, tmp_path / "ck", other, CONFIG, resume=True, progress=False)
+
+
+def test_damaged_checkpoint_is_an_error_naming_it(frames, tmp_path):
+    train(frames[0], None, tmp_path / "ck", TINY, CONFIG, max_steps=2, progress=False)
+    blobs = [p for p in (tmp_path / "ck" / "2" / "params").rglob("*") if p.is_file() and p.parent.name == "d"]
+    assert blobs
+    for blob in blobs:  # overwrite bytes in place: orbax alone would return wrong values or fail obscurely
+        data = bytearray(blob.read_bytes())
+        data[len(data) // 2] ^= 0xFF
+        blob.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match=r"checkpoint .*ck/2 is damaged"):
+        load_model(tmp_path / "ck")
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        load_model(tmp_path / "nothing")
+
+
+def test_two_devices_give_the_same_result_as_one(frames, tmp_path):
+    assert len(jax.devices()) >= 2, "conftest sets --xla_force_host_platform_device_count=2"
+    one = train(
+        frames[0],
+        None,
+        tmp_path / "one",
+        TINY,
+        CONFIG,
+        max_steps=3,
+        progress=False,
+        devices=jax.devices()[:1],
+    )
+    two = train(
+        frames[0],
+        None,
+        tmp_path / "two",
+        TINY,
+        CONFIG,
+        max_steps=3,
+        progress=False,
+        devices=jax.devices()[:2],
+    )
+    np.testing.assert_allclose(two["train_loss"], one["train_loss"], rtol=1e-5)
+    # Adam moves every weight by about lr per step whatever the gradient's size, so weights whose gradient
+    # is at rounding level may differ by up to lr (3e-3) x 3 steps; the rest agree to float rounding.
+    for a, b in zip(_params(tmp_path / "one"), _params(tmp_path / "two"), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-2)
+        assert np.mean(np.abs(a - b) < 1e-5) > 0.5
+
+
+# --- runs in other processes (the command line, a killed run, jax.distributed) ------------------------------
+
+
+@pytest.fixture(scope="module")
+def session_dir(tmp_path_factory):
+    from training.session import save_session
+    from training.simulator import simulate_session
+
+    d = tmp_path_factory.mktemp("sessions")
+    for i in range(3):
+        save_session(d / f"sim_{i}.npz", simulate_session(100 + i, minutes=0.12))
+    return d
+
+
+def _env(devices: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
+    env["JAX_PLATFORMS"] = "cpu"
+    return env
+
+
+def _llt(args, devices=1, **kw):
+    return subprocess.Popen(
+        [sys.executable, "-m", "training.cli", "train", "--no-progress", *args],
+        cwd=REPO,
+        env=_env(devices),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        **kw,
+    )
+
+
+def test_resume_after_kill_matches_an_uninterrupted_run(session_dir, tmp_path):
+    flags = [*TINY_FLAGS, "--epochs", "6", "--eval-every", "1", "--data", str(session_dir)]
+    full = _llt([*flags, "--out", str(tmp_path / "full")])
+    killed = _llt([*flags, "--out", str(tmp_path / "killed")])
+    deadline = time.monotonic() + 150
+    while not (tmp_path / "killed" / "3" / "commit_success.txt").exists():  # a few steps done, more to go
+        assert killed.poll() is None and time.monotonic() < deadline, (
+            killed.stdout.read() if killed.poll() else "timeout"
+        )
+        time.sleep(0.01)
+    killed.send_signal(signal.SIGKILL)
+    killed.wait()
+    meta_steps = sorted(int(p.name) for p in (tmp_path / "killed").iterdir() if p.name.isdigit())
+    total = json.loads((tmp_path / "killed" / str(meta_steps[-1]) / "meta" / "metadata").read_text())[
+        "trainer"
+    ]["total_steps"]
+    assert meta_steps[-1] < total, "the run finished before it was killed; the test proves nothing"
+    resumed = _llt([*flags, "--out", str(tmp_path / "killed"), "--resume"])
+    assert resumed.wait(timeout=200) == 0, resumed.stdout.read()
+    assert full.wait(timeout=200) == 0, full.stdout.read()
+    for a, b in zip(_params(tmp_path / "full"), _params(tmp_path / "killed"), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert (tmp_path / "killed" / "learning_curves.png").stat().st_size > 0
+
+
+def test_two_processes_on_localhost_match_one_process_with_two_devices(session_dir, tmp_path):
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        port = s.getsockname()[1]
+    flags = [*TINY_FLAGS, "--max-steps", "3", "--data", str(session_dir)]
+    procs = [
+        _llt(
+            [
+                *flags,
+                "--out",
+                str(tmp_path / "multi"),
+                "--coordinator",
+                f"localhost:{port}",
+                "--num-processes",
+                "2",
+                "--process-id",
+                str(i),
+            ]
+        )
+        for i in range(2)
+    ]
+    single = _llt([*flags, "--out", str(tmp_path / "single")], devices=2)
+    for p in (*procs, single):
+        assert p.wait(timeout=240) == 0, p.stdout.read()
+    out = procs[0].stdout.read()
+    assert "2 devices in 2 processes" in out, out
+    for a, b in zip(_params(tmp_path / "multi"), _params(tmp_path / "single"), strict=True):
+        np.testing.assert_allclose(
+            a, b, rtol=1e-4, atol=1e-2
+        )  # see test_two_devices_give_the_same_result_as_one
+        assert np.mean(np.abs(a - b) < 1e-5) > 0.5
