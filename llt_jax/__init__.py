@@ -5,11 +5,20 @@ velocity and turn -> integrated trunk trajectory. Batching: geometry broadcasts 
 """
 
 from . import vision as vision  # the OpenCV front end (numpy at this boundary)
+from ._model import LLTConfig as LLTConfig
+from ._model import LowerLimbTransformer as LowerLimbTransformer
+from ._model import init_model as init_model
+from ._model import load_model as load_model
 from ._numerics import safe_arctan2 as safe_arctan2
 from ._numerics import safe_div as safe_div
 from ._numerics import safe_norm as safe_norm
 from ._numerics import safe_normalize as safe_normalize
 from ._numerics import wrap_angle as wrap_angle
+from ._procrustes import FootFit as FootFit
+from ._procrustes import TemplateCalibration as TemplateCalibration
+from ._procrustes import calibrate_template as calibrate_template
+from ._procrustes import features_from_fit as features_from_fit
+from ._procrustes import fit_feet as fit_feet
 from ._recording import Frame as Frame
 from ._recording import FrameSource as FrameSource
 from ._recording import RecordingWriter as RecordingWriter
