@@ -46,8 +46,8 @@ class MarkerColour:
     name: str
     hue: float
     hue_tol: float = 9.0
-    s_min: float = 110.0
-    v_min: float = 40.0
+    s_min: float = 150.0
+    v_min: float = 70.0
     saturation: float = 235.0
     value: float = 235.0
 

@@ -59,6 +59,8 @@ class RenderConfig:
     floor_texture_m: float = 4.0
     """Side of the (tiled) floor texture in metres."""
     thigh_radius: float = 0.06
+    thigh_start: float = 0.35
+    """The trouser thigh is drawn from this fraction of the way from hip to knee."""
     shank_radius: float = 0.045
     """Trouser legs (capsules); the same radii as training.camera's occlusion model. The shank stops
     4 cm above the ankle, inside the shoe's top."""
@@ -140,9 +142,10 @@ def _synthetic_legs(session: Mapping[str, np.ndarray]) -> np.ndarray:
     forward = np.broadcast_to(T_ww[:, None, :3, 0], hip.shape)
     axis = ankle - hip
     dist = np.linalg.norm(axis, axis=-1, keepdims=True)
-    # the leg is as long as its longest hip-ankle distance (nearly straight then), so standing knees
-    # do not bend forward over the toes; the subject's leg_length may be measured differently
-    half = 0.505 * float(dist.max())
+    # each leg segment is half the shortest usual hip-ankle distance (a little more): knees are nearly
+    # straight when standing and bend in swing; a longer reach than that straightens the leg. (The subject's
+    # leg_length may be measured differently, so it is not used.)
+    half = 0.51 * float(np.percentile(dist, 5))
     u = axis / np.maximum(dist, 1e-9)
     perp = forward - np.sum(forward * u, -1, keepdims=True) * u
     perp /= np.maximum(np.linalg.norm(perp, axis=-1, keepdims=True), 1e-9)
@@ -310,17 +313,24 @@ def floor_texture(
     return cv2.GaussianBlur(rgb, (3, 3), 0.8)
 
 
-def _shoe_shape(template_foot: np.ndarray, ankle_height: float, marker_radius: float):
-    """Ellipsoid (centre, semi-axes) in the foot frame on which the three markers sit."""
+def _shoe_shape(template_foot: np.ndarray, ankle_height: float, marker_radius: float) -> np.ndarray:
+    """Two ellipsoids (2, 2, 3) = (centre, semi-axes) each, in the foot frame, on which the markers sit:
+    a low, wide one for the sole and the forefoot (its top near the toe and lateral markers) and a
+    narrow, taller one for the heel counter and the ankle collar (the heel marker on its back)."""
     toe, lat, heel = template_foot
-    x0, x1 = heel[0] - 0.015, toe[0] + 0.045
-    z0, z1 = -ankle_height, max(toe[2], lat[2], heel[2]) + 0.02
-    centre = np.array([0.5 * (x0 + x1), 0.0, 0.5 * (z0 + z1)])
-    axes = np.array([0.5 * (x1 - x0), max(abs(lat[1]) - 0.004, 0.03), 0.5 * (z1 - z0)])
-    # shrink until every marker centre is on or outside the surface, so at least half of each shows
-    rho = np.sqrt(np.sum(((template_foot - centre) / axes) ** 2, -1))
-    axes = axes * min(1.0, float(rho.min()) * 0.995)
-    return centre, axes
+    floor = -ankle_height
+    x0, x1 = heel[0] - 0.01, toe[0] + 0.04
+    top = max(toe[2], lat[2]) + 0.008
+    sole_c = np.array([0.5 * (x0 + x1), 0.0, floor + 0.5 * (top - floor) * 0.7])
+    sole_a = np.array([0.5 * (x1 - x0), abs(lat[1]), 0.5 * (top - floor) * 1.3])
+    heel_c = np.array([heel[0] + 0.05, 0.0, heel[2] - 0.01])
+    heel_a = np.array([0.05, 0.75 * abs(lat[1]), heel[2] - floor + 0.01])
+    shapes = []
+    for c, a in ((sole_c, sole_a), (heel_c, heel_a)):
+        # shrink until every marker centre is on or outside the surface, so at least half of each shows
+        rho = np.sqrt(np.sum(((template_foot - c) / a) ** 2, -1))
+        shapes.append((c, a * min(1.0, float(rho.min()) * 0.99)))
+    return np.array(shapes)
 
 
 @dataclasses.dataclass
@@ -330,8 +340,7 @@ class _Scene:
     dirs: np.ndarray  # (H, W, 3) float32 unit rays
     texture: np.ndarray  # float32 RGB
     tex_scale: float  # texture pixels per metre
-    shoe_centre: np.ndarray  # (2, 3) foot frame
-    shoe_axes: np.ndarray  # (2, 3)
+    shoe: np.ndarray  # (2 feet, 2 ellipsoids, 2 = centre / semi-axes, 3) foot frame
     marker_rgb: np.ndarray  # (2, 3, 3)
     shoe_rgb: np.ndarray  # (2, 3)
     trouser_rgb: np.ndarray  # (3,)
@@ -352,11 +361,12 @@ def _region(box, ys: slice, xs: slice):
 def _cast_foot(scene: _Scene, hits: _Hits, ys, xs, f: int, T_cf: np.ndarray, markers: np.ndarray, r: float):
     """Shoe f and its three markers. Object ids: markers 3 f + k, shoe 10 + f."""
     R, t = T_cf[:3, :3], T_cf[:3, 3]
-    c = R @ scene.shoe_centre[f] + t
-    box = _region(_box(c, float(scene.shoe_axes[f].max()), scene.K, scene.shape), ys, xs)
-    if box is not None:
-        tt, nn = _ellipsoid(hits.dirs[box], c, R, scene.shoe_axes[f])
-        hits.offer(tt, nn, 10 + f, *box)
+    for centre, axes in scene.shoe[f]:
+        c = R @ centre + t
+        box = _region(_box(c, float(axes.max()), scene.K, scene.shape), ys, xs)
+        if box is not None:
+            tt, nn = _ellipsoid(hits.dirs[box], c, R, axes)
+            hits.offer(tt, nn, 10 + f, *box)
     for k in range(3):
         box = _region(_box(markers[k], r, scene.K, scene.shape), ys, xs)
         if box is not None:
@@ -369,7 +379,12 @@ def _cast_legs(scene: _Scene, hits: _Hits, ys, xs, legs: np.ndarray, cfg: Render
     for f in range(2):
         hip, knee, ankle = legs[f]
         shin_end = ankle + 0.04 * (knee - ankle) / max(np.linalg.norm(knee - ankle), 1e-9)
-        for j, (pa, pb, r) in enumerate(((hip, knee, cfg.thigh_radius), (knee, shin_end, cfg.shank_radius))):
+        # the top of the thigh, level with the camera, would be a capsule end a few centimetres from
+        # the lens; on a body it is hidden by the belly and the mount, so the trousers start lower
+        thigh_top = hip + cfg.thigh_start * (knee - hip)
+        for j, (pa, pb, r) in enumerate(
+            ((thigh_top, knee, cfg.thigh_radius), (knee, shin_end, cfg.shank_radius))
+        ):
             box = _region(_capsule_radius_box(pa, pb, r, scene.K, scene.shape), ys, xs)
             if box is not None:
                 tt, nn = _capsule(hits.dirs[box], pa, pb, r)
@@ -582,8 +597,7 @@ def render_frames(
         dirs=dirs,
         texture=floor_texture(rng, config.colours).astype(np.float32),
         tex_scale=1024 / config.floor_texture_m,
-        shoe_centre=np.stack([s[0] for s in shapes]),
-        shoe_axes=np.stack([s[1] for s in shapes]),
+        shoe=np.stack(shapes),
         marker_rgb=np.stack([_hsv_rgb(c.hue, c.saturation, c.value) for c in config.colours]).reshape(
             2, 3, 3
         ),
@@ -666,13 +680,16 @@ def demo_session(
     stand_s: float = 1.0,
     speed: float = 1.1,
     seed: int = 0,
+    pitch_down_deg: float = 85.0,
+    forward: float = 0.10,
 ) -> dict[str, np.ndarray]:
     """A small self-contained session (stand, then walk straight) for tests, benchmarks and docs.
 
     Not the gait simulator (`training.simulator`): feet alternate between stance and a swing that lifts
     the foot, pitches it heel-up then toe-up and moves it forward; the waist sways. The camera is the
-    D435-like default (69 x 42 degree field of view, 0.10 m in front of the pelvis, pitched 70 degrees
-    down). Arrays follow DESIGN.md's session keys."""
+    D435-like one (69 x 42 degree field of view, 0.10 m in front of the pelvis), pitched
+    `pitch_down_deg` down: the default 85 keeps all six markers in view while standing, which the
+    standing calibration needs. Arrays follow DESIGN.md's session keys."""
     rng = np.random.default_rng(seed)
     w, h = image_size
     fx, fy = 0.5 * w / np.tan(np.deg2rad(34.5)), 0.5 * h / np.tan(np.deg2rad(21.0))
@@ -716,13 +733,13 @@ def demo_session(
         R[:, 0, 0], R[:, 0, 2], R[:, 1, 1], R[:, 2, 0], R[:, 2, 2] = cp, sp, 1.0, -sp, cp
         T_world_foot[:, f, :3, :3] = R
         T_world_foot[:, f, :3, 3] = np.stack([fx_pos, np.full(n_frames, lat), ankle_h + lift], -1)
-    # camera rigidly on the waist: 0.10 m forward, optical axis pitched 70 degrees down
-    a = np.deg2rad(70.0)
+    # camera rigidly on the waist: 0.10 m forward, optical axis pitched down
+    a = np.deg2rad(pitch_down_deg)
     R_level = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
     R_pitch = np.array([[np.cos(a), 0.0, np.sin(a)], [0.0, 1.0, 0.0], [-np.sin(a), 0.0, np.cos(a)]])
     T_waist_camera = np.eye(4)
     T_waist_camera[:3, :3] = R_pitch @ R_level
-    T_waist_camera[:3, 3] = (0.10, 0.0, 0.0)
+    T_waist_camera[:3, 3] = (forward, 0.0, 0.0)
     L = 0.26
     left = np.array(
         [
@@ -747,6 +764,12 @@ def demo_session(
         "subject": np.asarray('{"leg_length": 0.86, "hip_width": 0.2, "foot_length": 0.26}'),
         "source": np.asarray(json.dumps({"generator": "training.render.demo_session", "seed": seed})),
     }
+    from llt_jax import labels_from_trajectory
+
+    labels, valid = labels_from_trajectory(T_world_waist.astype(np.float32), np.float32(1.0 / fps))
+    session["labels"] = np.asarray(labels, np.float32)
+    session["label_valid"] = np.asarray(valid, bool)
+    session["label_heading"] = np.asarray("raw")
     geo = camera_geometry(session)
     session["markers"] = geo["markers"].astype(np.float32)
     session["marker_visible"] = np.ones((n_frames, 2, 3), bool)
