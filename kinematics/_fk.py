@@ -12,7 +12,7 @@ import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
-from ._geometry import axis_angle_matrix, make_transform
+from ._geometry import axis_angle_matrix, make_transform, matmul3, matvec3
 from ._skeleton import Skeleton
 
 
@@ -50,7 +50,7 @@ def link_rotations_translations(skeleton: Skeleton, q: ArrayLike) -> tuple[Array
         jnp.broadcast_to(jnp.asarray(moving), (*batch, len(moving))), q[..., np.maximum(link_joint, 0)], 0.0
     )
     R_joint = axis_angle_matrix(jnp.broadcast_to(axis_link, (*batch, *axis_link.shape)), q_link)
-    R_local = jnp.broadcast_to(offsets[:, :3, :3], R_joint.shape) @ R_joint  # (*batch, L, 3, 3)
+    R_local = matmul3(jnp.broadcast_to(offsets[:, :3, :3], R_joint.shape), R_joint)  # (*batch, L, 3, 3)
     t_local = offsets[:, :3, 3]
     levels = _levels(skeleton)
     R_levels = [R_local[..., levels[0], :, :]]
@@ -60,8 +60,8 @@ def link_rotations_translations(skeleton: Skeleton, q: ArrayLike) -> tuple[Array
         parent_pos = np.asarray([position[skeleton.parent[i]][1] for i in idx])
         R_p = R_levels[d - 1][..., parent_pos, :, :]
         t_p = t_levels[d - 1][..., parent_pos, :]
-        R_levels.append(R_p @ R_local[..., idx, :, :])
-        t_levels.append(t_p + jnp.einsum("...kij,kj->...ki", R_p, t_local[idx]))
+        R_levels.append(matmul3(R_p, R_local[..., idx, :, :]))
+        t_levels.append(t_p + matvec3(R_p, jnp.broadcast_to(t_local[idx], t_p.shape)))
         position.update({int(i): (d, k) for k, i in enumerate(idx)})
     order = np.argsort(np.concatenate(levels))
     R = jnp.concatenate(R_levels, axis=-3)[..., order, :, :]
@@ -69,6 +69,7 @@ def link_rotations_translations(skeleton: Skeleton, q: ArrayLike) -> tuple[Array
     return R, t
 
 
+@jax.jit
 def forward_kinematics(skeleton: Skeleton, q: ArrayLike) -> Array:
     """`Ts_waist_link`: the pose of every link in the waist (root) frame.
 
@@ -78,6 +79,7 @@ def forward_kinematics(skeleton: Skeleton, q: ArrayLike) -> Array:
     return make_transform(R, t)
 
 
+@jax.jit
 def foot_poses(skeleton: Skeleton, q: ArrayLike) -> Array:
     """`Ts_waist_foot`: the two foot frames in the waist frame. Shape: (*batch, J) -> (*batch, 2, 4, 4)."""
     R, t = link_rotations_translations(skeleton, q)
@@ -114,6 +116,3 @@ def foot_jacobian(skeleton: Skeleton, R: Array, t: Array) -> Array:
         ang = z * m
         blocks += [jnp.swapaxes(lin, -1, -2), jnp.swapaxes(ang, -1, -2)]
     return jnp.concatenate(blocks, axis=-2)
-
-
-forward_kinematics_jit = jax.jit(forward_kinematics)

@@ -111,3 +111,18 @@ def rot_z(angle: ArrayLike) -> Array:
     return axis_angle_matrix(
         jnp.broadcast_to(jnp.asarray([0.0, 0.0, 1.0], angle.dtype), (*angle.shape, 3)), angle
     )
+
+
+def matmul3(A: Array, B: Array) -> Array:
+    """`A @ B` for stacks of small matrices as a broadcast multiply-and-sum. Shapes: (..., n, k), (..., k, m).
+
+    XLA fuses this with its neighbours on CPU, where a batched `dot_general` of 3x3 blocks is a separate,
+    slower kernel; it also sidesteps an XLA layout-verifier failure met with batched dots of vmapped FK
+    inside `lax.scan` (jax 0.10.2).
+    """
+    return jnp.sum(A[..., :, :, None] * B[..., None, :, :], axis=-2)
+
+
+def matvec3(A: Array, v: Array) -> Array:
+    """`A @ v` for stacks of small matrices and vectors. Shapes: (..., n, k), (..., k) -> (..., n)."""
+    return jnp.sum(A * v[..., None, :], axis=-1)

@@ -347,6 +347,7 @@ def solve_ik(
     return q.reshape(*batch, n)
 
 
+@jax.jit
 def analytic_ik(skeleton: Skeleton, Ts_waist_foot: ArrayLike) -> Array:
     """The closed-form initial guess alone (exact for the template body within its limits).
 
@@ -357,6 +358,7 @@ def analytic_ik(skeleton: Skeleton, Ts_waist_foot: ArrayLike) -> Array:
     return flat.reshape(*T.shape[:-3], skeleton.n_joints)
 
 
+@jax.jit
 def pose_error(skeleton: Skeleton, q: ArrayLike, Ts_waist_foot: ArrayLike) -> tuple[Array, Array]:
     """Position error (metres) and orientation error (radians) of each foot.
 
