@@ -104,7 +104,8 @@ def extrapolate_step(
         p0, vp, t_mean = _fit_line(state.times[:, f], state.positions[:, f], weight)
         w0, vw, _ = _fit_line(state.times[:, f], omegas, weight)
         hidden = jnp.clip(time - state.last_seen[f], 0.0, None)
-        ahead = jnp.minimum(time, state.last_seen[f] + horizon_s) - t_mean
+        # No history yet: last_seen is -inf; keep the line finite (it gets zero weight below).
+        ahead = jnp.where(n > 0, jnp.minimum(time, state.last_seen[f] + horizon_s) - t_mean, 0.0)
         p_line = p0 + vp * ahead
         R_line = R_ref @ so3_exp(w0 + vw * ahead)
         # Blend toward the neutral stance; with no history at all, the neutral stance itself.

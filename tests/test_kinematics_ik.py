@@ -38,7 +38,7 @@ def test_joint_signs_name_the_motion():
     base = np.asarray(kin.foot_poses(SK, zero))
     for side, out_sign in ((0, 1.0), (1, -1.0)):
 
-        def foot(name, angle):
+        def foot(name, angle, side=side):
             q = zero.copy()
             q[SK.joint_index(name)] = angle
             return np.asarray(kin.foot_poses(SK, q))[side, :3, 3] - base[side, :3, 3]
