@@ -222,3 +222,63 @@ def test_two_processes_on_localhost_match_one_process_with_two_devices(session_d
             a, b, rtol=1e-4, atol=1e-2
         )  # see test_two_devices_give_the_same_result_as_one
         assert np.mean(np.abs(a - b) < 1e-5) > 0.5
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(frames, tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiny") / "ck"
+    train(frames[0], frames[1], out, TINY, CONFIG, max_steps=2, progress=False)
+    return out
+
+
+def test_llt_evaluate_writes_the_issue_keys_and_plots(tiny_checkpoint, session_dir, tmp_path):
+    from training.cli import main
+
+    report_path = tmp_path / "report.json"
+    rc = main(
+        [
+            "evaluate",
+            "--checkpoint",
+            str(tiny_checkpoint),
+            "--data",
+            str(session_dir),
+            "--json",
+            str(report_path),
+            "--plots",
+            str(tmp_path / "plots"),
+            "--no-progress",
+        ]
+    )
+    assert rc == 0
+    report = json.loads(report_path.read_text())
+    assert set(report["classes"]) == {"straight", "left", "right"}
+    for c in report["classes"].values():
+        assert set(c) == {
+            "frames",
+            "speed_mae_mps",
+            "angular_mae_radps",
+            "linear_in_tolerance",
+            "angular_in_tolerance",
+            "linear_frames",
+            "angular_frames",
+        }
+    assert {"ate_m", "rte_10s_m", "drift_pct"} <= set(report["trajectory"])
+    assert report["label_heading"] == "raw" and report["sessions"] == 3
+    assert sum(c["frames"] for c in report["classes"].values()) > 0
+    plots = sorted(p.name for p in (tmp_path / "plots").iterdir())
+    assert "figure8_relative_errors.png" in plots and sum(p.startswith("figure7_") for p in plots) == 3
+    # A missing data folder is an error that names it.
+    assert (
+        main(
+            [
+                "evaluate",
+                "--checkpoint",
+                str(tiny_checkpoint),
+                "--data",
+                str(tmp_path / "none"),
+                "--json",
+                str(report_path),
+            ]
+        )
+        == 2
+    )

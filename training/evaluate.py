@@ -1,0 +1,220 @@
+"""Evaluation of a trained model on whole sessions (issue 5, DESIGN.md "Evaluation"), and its plots.
+
+Every frame gets the streaming estimate: the last frame's output of the window that ends there (the first
+N - 1 frames, which have no full window, take the first window's outputs). Features come from the
+markers through the same rigid fit as in training. Figures: `llt_jax._metrics`.
+"""
+
+from __future__ import annotations
+
+import functools
+import pathlib
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import jax
+import numpy as np
+
+from llt_jax._metrics import (
+    CLASSES,
+    MIN_ANGULAR_RADPS,
+    MIN_SPEED_MPS,
+    PAPER,
+    TOLERANCE_ANGULAR,
+    TOLERANCE_LINEAR,
+    class_metrics,
+    combine_trajectories,
+    integrate,
+    trajectory_metrics,
+)
+from llt_jax._model import LLTConfig
+
+from .windows import features_of
+
+FIT_CHUNK = 1024
+WINDOW_BATCH = 256
+_features = jax.jit(features_of)
+
+
+def session_dt(session: dict[str, np.ndarray]) -> np.ndarray:
+    """Per-frame dt (T,) from the timestamps; the last frame repeats 1 / fps."""
+    t = np.asarray(session["timestamps"], np.float64)
+    dt = np.full(t.shape, 1.0 / float(session["fps"]))
+    dt[:-1] = np.diff(t)
+    return dt
+
+
+def session_features(session: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Features (T, 2, 9) and visible (T, 2) of a whole session, fitted in fixed-size chunks (one compile)."""
+    keys = ("markers", "marker_visible", "floor_normal_camera")
+    t = len(session["markers"])
+    pad = (-t) % FIT_CHUNK
+    arrays = {k: np.concatenate([session[k], np.repeat(session[k][-1:], pad, 0)]) for k in keys}
+    arrays["marker_visible"][t:] = False
+    feats, vis = [], []
+    for i in range(0, t + pad, FIT_CHUNK):
+        chunk = {k: v[i : i + FIT_CHUNK] for k, v in arrays.items()}
+        chunk["template"] = np.broadcast_to(session["template"], (FIT_CHUNK, 2, 3, 3))
+        f, v = _features(chunk)
+        feats.append(np.asarray(f))
+        vis.append(np.asarray(v))
+    return np.concatenate(feats)[:t], np.concatenate(vis)[:t]
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _last_frames(apply_fn: Callable, params, feats, vis):
+    return apply_fn(params, feats, vis)
+
+
+def predict_session(
+    apply_fn: Callable, params: Any, config: LLTConfig, session: dict[str, np.ndarray]
+) -> np.ndarray:
+    """Streaming predictions (T, 3) for every frame of a session."""
+    feats, vis = session_features(session)
+    n, t = config.window, len(feats)
+    if t < n:
+        raise ValueError(f"session has {t} frames, fewer than the model's window of {n}")
+    starts = np.arange(t - n + 1)
+    pred = np.zeros((t, 3), np.float32)
+    for i in range(0, len(starts), WINDOW_BATCH):
+        rows = starts[i : i + WINDOW_BATCH]
+        padded = np.pad(rows, (0, WINDOW_BATCH - len(rows)), mode="edge")
+        idx = padded[:, None] + np.arange(n)[None, :]
+        out = np.asarray(_last_frames(apply_fn, params, feats[idx], vis[idx]))[: len(rows)]
+        if i == 0:
+            pred[: n - 1] = out[0, : n - 1]
+        pred[rows + n - 1] = out[:, -1]
+    return pred
+
+
+def evaluate_sessions(
+    apply_fn: Callable,
+    params: Any,
+    config: LLTConfig,
+    sessions: Sequence[dict[str, np.ndarray]],
+    names: Sequence[str],
+    progress: bool = True,
+) -> tuple[dict[str, Any], list[np.ndarray]]:
+    """The report (JSON-ready dict with the issue's keys) and the per-session predictions."""
+    from tqdm.auto import tqdm
+
+    preds, trajs = [], []
+    for s, name in tqdm(
+        list(zip(sessions, names, strict=True)), desc="evaluate", unit="session", disable=not progress
+    ):
+        pred = predict_session(apply_fn, params, config, s)
+        preds.append(pred)
+        trajs.append({"session": str(name), **trajectory_metrics(pred, s["labels"], session_dt(s))})
+    cat = lambda key: np.concatenate([np.asarray(s[key]) for s in sessions])
+    classes = class_metrics(
+        np.concatenate(preds),
+        cat("labels"),
+        cat("label_valid"),
+        cat("segment"),
+        np.concatenate([session_dt(s) for s in sessions]),
+    )
+    headings = sorted({str(s["label_heading"]) if "label_heading" in s else "raw" for s in sessions})
+    report = {
+        "classes": classes,
+        "trajectory": combine_trajectories(trajs),
+        "label_heading": headings[0] if len(headings) == 1 else headings,
+        "sessions": len(sessions),
+        "frames": int(sum(len(s["labels"]) for s in sessions)),
+        "tolerance": {
+            "linear": list(TOLERANCE_LINEAR),
+            "angular": list(TOLERANCE_ANGULAR),
+            "min_speed_mps": MIN_SPEED_MPS,
+            "min_angular_radps": MIN_ANGULAR_RADPS,
+        },
+        "paper": PAPER,
+        "per_session": trajs,
+    }
+    return report, preds
+
+
+def plot_report(
+    sessions: Sequence[dict[str, np.ndarray]],
+    preds: Sequence[np.ndarray],
+    names: Sequence[str],
+    out_dir: str | pathlib.Path,
+    max_sessions: int = 3,
+) -> list[pathlib.Path]:
+    """Figure 7-like (speed and angular speed over time, integrated path against the truth) per session,
+    and Figure 8-like relative-error histograms per class with the tolerance bands. Returns the files."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    for k, (s, pred, name) in enumerate(zip(sessions, preds, names, strict=True)):
+        if k >= max_sessions:
+            break
+        dt = session_dt(s)
+        t = np.concatenate([[0.0], np.cumsum(dt)])[:-1]
+        lab = np.asarray(s["labels"], np.float64)
+        fig, axes = plt.subplots(3, 1, figsize=(11, 9))
+        axes[0].plot(t, np.linalg.norm(lab[:, :2], axis=-1), "k", lw=1, label="true")
+        axes[0].plot(t, np.linalg.norm(pred[:, :2], axis=-1), "C1", lw=1, label="LLT")
+        axes[0].set_ylabel("speed (m/s)")
+        axes[0].legend(loc="upper right")
+        axes[1].plot(t, lab[:, 2] / dt, "k", lw=1, label="true")
+        axes[1].plot(t, pred[:, 2] / dt, "C1", lw=1, label="LLT")
+        axes[1].set_ylabel("angular speed (rad/s)")
+        axes[1].set_xlabel("time (s)")
+        for cls, color in ((2, "C2"), (3, "C3")):
+            m = np.asarray(s["segment"]) == cls
+            axes[1].fill_between(t, -2, 2, where=m, color=color, alpha=0.1, lw=0)
+        axes[1].set_ylim(-2, 2)
+        p_true, _ = integrate(lab, dt)
+        p_pred, _ = integrate(pred, dt)
+        axes[2].plot(p_true[:, 0], p_true[:, 1], "k", lw=1, label="true")
+        axes[2].plot(p_pred[:, 0], p_pred[:, 1], "C1", lw=1, label="integrated LLT")
+        axes[2].set_aspect("equal", adjustable="datalim")
+        axes[2].set_xlabel("x (m)")
+        axes[2].set_ylabel("y (m)")
+        axes[2].legend(loc="upper right")
+        fig.suptitle(pathlib.Path(name).name)
+        fig.tight_layout()
+        written.append(_save(fig, out_dir / f"figure7_{k:02d}_{pathlib.Path(name).stem}.png"))
+        plt.close(fig)
+
+    lab = np.concatenate([s["labels"] for s in sessions]).astype(np.float64)
+    pred = np.concatenate(preds).astype(np.float64)
+    valid = np.concatenate([s["label_valid"] for s in sessions])
+    seg = np.concatenate([s["segment"] for s in sessions])
+    dt = np.concatenate([session_dt(s) for s in sessions])
+    fig, axes = plt.subplots(2, 3, figsize=(13, 6.5))
+    for j, (cname, cls) in enumerate(CLASSES.items()):
+        m = valid & (seg == cls)
+        sp_t, sp_p = np.linalg.norm(lab[m, :2], axis=-1), np.linalg.norm(pred[m, :2], axis=-1)
+        ok = sp_t >= MIN_SPEED_MPS
+        _hist(axes[0, j], (sp_p[ok] - sp_t[ok]) / sp_t[ok], TOLERANCE_LINEAR, f"{cname}: linear speed")
+        om_t, om_p = lab[m, 2] / dt[m], pred[m, 2] / dt[m]
+        ok = np.abs(om_t) >= MIN_ANGULAR_RADPS
+        _hist(axes[1, j], (om_p[ok] - om_t[ok]) / om_t[ok], TOLERANCE_ANGULAR, f"{cname}: angular speed")
+    fig.tight_layout()
+    written.append(_save(fig, out_dir / "figure8_relative_errors.png"))
+    plt.close(fig)
+    return written
+
+
+def _hist(ax, rel: np.ndarray, band: tuple[float, float], title: str) -> None:
+    if rel.size:
+        ax.hist(np.clip(rel, -1.0, 1.0), bins=80, range=(-1, 1), color="C0")
+        inside = np.mean((rel >= band[0]) & (rel <= band[1]))
+        title += f" ({100 * inside:.1f} % of {rel.size} in tolerance)"
+    ax.axvspan(*band, color="C2", alpha=0.2, label="perceptual tolerance")
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel("relative error")
+
+
+def _save(fig, path: pathlib.Path) -> pathlib.Path:
+    import os
+
+    tmp = path.with_name(path.name + ".tmp.png")
+    fig.savefig(tmp, dpi=90)
+    os.replace(tmp, path)
+    return path
