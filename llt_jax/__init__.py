@@ -5,6 +5,9 @@ velocity and turn -> integrated trunk trajectory. Batching: geometry broadcasts 
 """
 
 from . import vision as vision  # the OpenCV front end (numpy at this boundary)
+from ._metrics import class_metrics as class_metrics
+from ._metrics import combine_trajectories as combine_trajectories
+from ._metrics import trajectory_metrics as trajectory_metrics
 from ._model import LLTConfig as LLTConfig
 from ._model import LowerLimbTransformer as LowerLimbTransformer
 from ._model import init_model as init_model
