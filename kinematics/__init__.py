@@ -37,6 +37,7 @@ from ._skeleton import LegGeometry as LegGeometry
 from ._skeleton import Skeleton as Skeleton
 from ._skeleton import leg_geometry as leg_geometry
 from ._skeleton import sample_angles as sample_angles
+from ._skeleton import skeleton_from_subject as skeleton_from_subject
 from ._skeleton import template_skeleton as template_skeleton
 from ._skeleton import with_leg_geometry as with_leg_geometry
 from ._urdf import skeleton_from_chain as skeleton_from_chain

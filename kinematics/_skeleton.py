@@ -51,7 +51,7 @@ JOINT_LIMITS_DEG = {
     "hip_abduction": (-30.0, 45.0),
     "hip_flexion": (-30.0, 120.0),
     "knee_flexion": (0.0, 150.0),
-    "ankle_dorsiflexion": (-50.0, 30.0),
+    "ankle_dorsiflexion": (-50.0, 40.0),  # weight-bearing (lunge) dorsiflexion reaches ~40
     "ankle_inversion": (-25.0, 35.0),
     "toe_extension": (-40.0, 70.0),
 }
@@ -75,11 +75,12 @@ _AXES = {
 }
 
 # Template proportions (Winter, "Biomechanics and Motor Control of Human Movement", table 4.1, segment
-# lengths as fractions of stature H): thigh 0.245 H, shank 0.246 H, ankle height 0.039 H, foot 0.152 H.
-# leg_length here is hip joint centre to the floor when standing: 0.53 H.
-_THIGH_PER_LEG = 0.245 / 0.53
-_SHANK_PER_LEG = 0.246 / 0.53
-_HIP_DROP_PER_LEG = 0.09 / 0.92  # hip joint centres below the waist (belt) origin
+# lengths as fractions of stature H): thigh 0.245 H, shank 0.246 H, foot 0.152 H. leg_length is the
+# project's (the simulator's and the BVH importer's subject field): hip joint centre to ankle joint,
+# thigh + shank. The shod ankle height and the belt above the hips follow the simulator's middle values.
+_THIGH_FRACTION = 0.245 / 0.491
+_ANKLE_HEIGHT_PER_LEG = 0.095 / 0.85
+_HIP_DROP = 0.06  # hip joint centres below the waist (belt) origin, metres
 _HEEL_PER_FOOT = 0.22  # heel behind the ankle, fraction of foot length
 _BALL_PER_FOOT = 0.55  # ball of the foot (toe joint) ahead of the ankle
 
@@ -87,12 +88,12 @@ _BALL_PER_FOOT = 0.55  # ball of the foot (toe joint) ahead of the ankle
 class BodyDims(NamedTuple):
     """A subject's dimensions, metres. Defaults are an average adult (stature about 1.74 m)."""
 
-    leg_length: float = 0.92
-    """Hip joint centre to the floor, standing."""
+    leg_length: float = 0.85
+    """Hip joint centre to ankle joint (thigh + shank)."""
     hip_width: float = 0.18
     """Distance between the two hip joint centres."""
     foot_length: float = 0.265
-    """Heel to toe tip."""
+    """Heel to toe tip (shod)."""
 
 
 @jax.tree_util.register_dataclass
@@ -185,9 +186,32 @@ def template_skeleton(dims: BodyDims | None = None, with_toes: bool = False) -> 
     for name, value in zip(BodyDims._fields, dims, strict=True):
         if not (math.isfinite(value) and value > 0.0):
             raise ValueError(f"BodyDims.{name} must be a positive length in metres, got {value}")
-    thigh, shank = _THIGH_PER_LEG * leg, _SHANK_PER_LEG * leg
-    ankle_height = leg - thigh - shank
-    hip_drop = _HIP_DROP_PER_LEG * leg
+    thigh = _THIGH_FRACTION * leg
+    return _build_template(thigh, leg - thigh, width, _HIP_DROP, foot, _ANKLE_HEIGHT_PER_LEG * leg, with_toes)
+
+
+def skeleton_from_subject(subject: dict, with_toes: bool = False) -> Skeleton:
+    """The template body with a subject's measured dimensions (the session/simulator `subject` fields
+    `thigh_length`, `shank_length`, `hip_width`, `hip_drop`, `foot_length`, `ankle_height`, metres; a missing
+    field falls back to `leg_length` proportions or the template's value)."""
+    leg = float(subject.get("leg_length", BodyDims().leg_length))
+    thigh = float(subject.get("thigh_length", _THIGH_FRACTION * leg))
+    shank = float(subject.get("shank_length", leg - thigh))
+    values = dict(
+        thigh=thigh,
+        shank=shank,
+        hip_width=float(subject.get("hip_width", BodyDims().hip_width)),
+        hip_drop=float(subject.get("hip_drop", _HIP_DROP)),
+        foot_length=float(subject.get("foot_length", BodyDims().foot_length)),
+        ankle_height=float(subject.get("ankle_height", _ANKLE_HEIGHT_PER_LEG * (thigh + shank))),
+    )
+    for name, value in values.items():
+        if not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"subject field for {name} must be a positive length in metres, got {value}")
+    return _build_template(*values.values(), with_toes)
+
+
+def _build_template(thigh, shank, width, hip_drop, foot, ankle_height, with_toes) -> Skeleton:
 
     names, parent, link_joint, offsets, joint_names, axes, limits = (
         ["pelvis"],

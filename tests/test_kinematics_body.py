@@ -29,7 +29,7 @@ def _walk_angles(key, n):
 
 
 def test_calibration_recovers_a_simulated_subject():
-    subject = kin.template_skeleton(kin.BodyDims(leg_length=0.86, hip_width=0.20, foot_length=0.25))
+    subject = kin.template_skeleton(kin.BodyDims(leg_length=0.80, hip_width=0.20, foot_length=0.25))
     g = kin.leg_geometry(subject)
     truth = kin.LegGeometry(
         g.hip_offset + jnp.asarray([[0.02, 0.0, 0.01], [0.02, -0.005, 0.01]], jnp.float32),
@@ -38,7 +38,7 @@ def test_calibration_recovers_a_simulated_subject():
     )
     subject = kin.with_leg_geometry(subject, truth)
     observed = kin.foot_poses(subject, _walk_angles(0, 64))
-    start = kin.template_skeleton()  # 6 cm longer legs, 2 cm narrower hips, hips 2 cm off in x and z
+    start = kin.template_skeleton()  # 5-6 cm longer legs, 2 cm narrower hips, hips 2 cm off in x and z
     cal = kin.calibrate_body(start, observed)
     before = np.abs(np.asarray(kin.leg_geometry(start).hip_offset - truth.hip_offset)).max()
     err_hip = np.abs(np.asarray(cal.geometry.hip_offset - truth.hip_offset)).max()

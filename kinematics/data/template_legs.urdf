@@ -15,7 +15,7 @@
   <joint name="left_hip_rotation" type="revolute">
     <parent link="pelvis"/>
     <child link="left_hip_rotation"/>
-    <origin xyz="0 0.0900000036 -0.0900000036" rpy="0 -0 0"/>
+    <origin xyz="0 0.0900000036 -0.0599999987" rpy="0 -0 0"/>
     <axis xyz="0 0 -1"/>
     <limit lower="-0.785398185" upper="0.785398185" effort="300" velocity="10"/>
   </joint>
@@ -36,16 +36,16 @@
   <joint name="left_knee_flexion" type="revolute">
     <parent link="left_thigh"/>
     <child link="left_shank"/>
-    <origin xyz="0 0 -0.425283015" rpy="0 -0 0"/>
+    <origin xyz="0 0 -0.424134433" rpy="0 -0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="0" upper="2.61799383" effort="300" velocity="10"/>
   </joint>
   <joint name="left_ankle_dorsiflexion" type="revolute">
     <parent link="left_shank"/>
     <child link="left_ankle"/>
-    <origin xyz="0 0 -0.427018881" rpy="0 -0 0"/>
+    <origin xyz="0 0 -0.425865591" rpy="0 -0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="-0.87266463" upper="0.52359879" effort="300" velocity="10"/>
+    <limit lower="-0.87266463" upper="0.69813168" effort="300" velocity="10"/>
   </joint>
   <joint name="left_ankle_inversion" type="revolute">
     <parent link="left_ankle"/>
@@ -57,7 +57,7 @@
   <joint name="right_hip_rotation" type="revolute">
     <parent link="pelvis"/>
     <child link="right_hip_rotation"/>
-    <origin xyz="0 -0.0900000036 -0.0900000036" rpy="0 -0 0"/>
+    <origin xyz="0 -0.0900000036 -0.0599999987" rpy="0 -0 0"/>
     <axis xyz="0 0 1"/>
     <limit lower="-0.785398185" upper="0.785398185" effort="300" velocity="10"/>
   </joint>
@@ -78,16 +78,16 @@
   <joint name="right_knee_flexion" type="revolute">
     <parent link="right_thigh"/>
     <child link="right_shank"/>
-    <origin xyz="0 0 -0.425283015" rpy="0 -0 0"/>
+    <origin xyz="0 0 -0.424134433" rpy="0 -0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="0" upper="2.61799383" effort="300" velocity="10"/>
   </joint>
   <joint name="right_ankle_dorsiflexion" type="revolute">
     <parent link="right_shank"/>
     <child link="right_ankle"/>
-    <origin xyz="0 0 -0.427018881" rpy="0 -0 0"/>
+    <origin xyz="0 0 -0.425865591" rpy="0 -0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="-0.87266463" upper="0.52359879" effort="300" velocity="10"/>
+    <limit lower="-0.87266463" upper="0.69813168" effort="300" velocity="10"/>
   </joint>
   <joint name="right_ankle_inversion" type="revolute">
     <parent link="right_ankle"/>
