@@ -443,14 +443,17 @@ class RealSenseBagSource(_Base):
             sensor.start(queue)
         depth_q: list[tuple[float, np.ndarray | None]] = []
         colour_q: list[tuple[float, np.ndarray | None]] = []
-        previous, index = None, 0
+        previous, index, idle = None, 0, 0
         try:
             while True:
                 ok, f = queue.try_wait_for_frame(self.timeout_ms)
                 if not ok:
                     if self._playback.current_status() == rs.playback_status.stopped:
-                        break
+                        idle += 1
+                        if idle >= 2:  # stopped, and nothing arrived for two waits: the end
+                            break
                     continue
+                idle = 0
                 t = f.get_timestamp() / 1000.0
                 try:
                     data = np.asanyarray(f.get_data()).copy()

@@ -87,6 +87,11 @@ class TrackerConfig:
     min_depth_fraction: float = 0.15
     """A blob needs valid depth under at least this fraction of its pixels."""
     min_height: float = 0.012
+    core_radius: float = 0.6
+    max_core_spread: float = 0.8
+    """Radii: the depths in that core span at most this much on a sphere (0.2 r plus noise)."""
+    """The blob's depth is the median over this fraction of the marker's image radius around its centroid
+    (when it holds enough valid depth), else over the nearest cluster of the whole blob."""
     """Metres above the floor plane below which a blob is taken for floor (markers sit on the shoes)."""
     template_tol: float = 0.025
     """Metres: how far a pairwise marker distance may be from the template's."""
@@ -288,8 +293,23 @@ def _candidates(colour, depth_m, K, tables, cfg, floor=None) -> list[_Candidate]
                     continue
                 u = xs.start + cent[i, 0]
                 v = ys.start + cent[i, 1]
+                # a blurred marker is smeared over whatever lies around it, nearer or farther, while the
+                # depth is taken at one instant: the marker itself is at the middle of the smear
+                core_r = max(1.5, cfg.core_radius * f_mean * r / zm)
+                gy, gx = np.ogrid[by : by + bh, bx : bx + bw]
+                core = sub & ((gx - cent[i, 0]) ** 2 + (gy - cent[i, 1]) ** 2 <= core_r**2)
+                zc = dep[by : by + bh, bx : bx + bw][core]
+                zc = zc[(zc >= cfg.depth_range[0]) & (zc <= cfg.depth_range[1])]
+                offset = cfg.depth_offset
+                if zc.size >= cfg.min_depth_pixels:
+                    zc = np.sort(zc)
+                    if zc[(9 * len(zc)) // 10] - zc[len(zc) // 10] > cfg.max_core_spread * r:
+                        continue  # the middle of the blob is not one sphere: the marker's depth is lost
+                    zm = float(np.median(zc))
+                    # over the inner 60 % of a sphere's disc the median depth is 0.9 r in front of the centre
+                    offset = cfg.depth_offset * np.sqrt(1 - cfg.core_radius**2 / 2) / np.sqrt(0.5)
                 ray = np.array([(u - cx) / fx, (v - cy) / fy, 1.0])
-                point = ray * zm + ray / np.linalg.norm(ray) * (cfg.depth_offset * r)
+                point = ray * zm + ray / np.linalg.norm(ray) * (offset * r)
                 if floor is not None and float(floor[:3] @ point + floor[3]) < cfg.min_height:
                     continue  # on the floor: a patch of floor in a marker's colour
                 found.append(_Candidate(int(label) - 1, np.array([u, v]), point, area, disc))

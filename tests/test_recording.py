@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import cv2
 import numpy as np
@@ -197,6 +198,7 @@ def _write_realsense(rs, path, colour, depth, t_ms):
             f.timestamp, f.domain, f.frame_number = float(t_ms[i]), rs.timestamp_domain.hardware_clock, i
             f.profile = profile.as_video_stream_profile()
             sensor.on_video_frame(f)
+    time.sleep(0.3)  # frames reach the recorder on the SDK's own threads: let them land before stopping
     for sensor in sensors:
         sensor.stop()
         sensor.close()

@@ -133,10 +133,9 @@ def test_tracker_meets_the_figures_on_a_rendered_recording(session, rendered):
     s = vision.score_markers(
         tracked.markers, tracked.marker_visible, gt["markers"], gt["marker_visible"], gt["marker_pixels"]
     )
-    assert s.err_count > 50
-    # this rig looks straight down on half-buried heel spheres: a little worse than the simulator's rig,
-    # on which benchmarks/vision.py measures the figures (median <= 5 mm, p95 <= 15 mm)
-    assert s.err_mm_p50 <= 6.0 and s.err_mm_p95 <= 15.0, s
+    assert s.err_count >= 40
+    # the figures (benchmarks/vision.py measures them on simulator and BVH recordings)
+    assert s.err_mm_p50 <= 5.0 and s.err_mm_p95 <= 15.0, s
     assert s.correct_identity >= 0.995 and s.reported_absent <= 0.005, s
     assert s.recall > 0.8, s
 

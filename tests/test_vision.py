@@ -66,7 +66,9 @@ def test_sphere_depth_offset():
     truth = _layout()
     det, _ = vision.track_frame(_frame(_discs(truth)), vision.TrackerState.initial())
     ray = truth / np.linalg.norm(truth, axis=-1, keepdims=True)
-    np.testing.assert_allclose(det.markers, truth + 0.7 * R * ray, atol=0.002)
+    # depth from the blob's core (inner 60 % of the radius), where a sphere is 0.9 r in front of its centre
+    offset = 0.7 * np.sqrt(1 - 0.6**2 / 2) / np.sqrt(0.5)
+    np.testing.assert_allclose(det.markers, truth + offset * R * ray, atol=0.001)
 
 
 def test_floor_patches_desaturated_and_oversized_blobs_are_not_markers():
