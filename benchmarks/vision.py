@@ -130,20 +130,22 @@ def main(argv=None) -> int:
         f"{score.reported_absent:.3%} of marker-frames, {score.frames_reported_absent:.3%} of frames; recall "
         f"{score.recall:.1%}"
     )
-    try:
-        poses = [vision.foot_pose_errors(*f) for f in fits]
+    for kinds, name in (
+        ((1, 2), "all fits"),
+        ((2,), "3D fits (3 markers)"),
+        ((1,), "planar fits (2 markers)"),
+    ):
+        poses = [vision.foot_pose_errors(*f, fit_kinds=kinds) for f in fits]
+        weights = [max(p.frames, 1) for p in poses]
+        rot = (
+            float(np.nanmean([p.rotation_deg_p50 for p in poses]))
+            if len(poses) == 1
+            else float(np.average(np.nan_to_num([p.rotation_deg_p50 for p in poses]), weights=weights))
+        )
+        tra = float(np.average(np.nan_to_num([p.translation_mm_p50 for p in poses]), weights=weights))
         n = sum(p.frames for p in poses)
-        rot = float(
-            np.average([p.rotation_deg_p50 for p in poses], weights=[max(p.frames, 1) for p in poses])
-        )
-        tra = float(
-            np.average([p.translation_mm_p50 for p in poses], weights=[max(p.frames, 1) for p in poses])
-        )
-        print(
-            f"foot pose after fit_feet (session template): rotation p50 {rot:.2f} deg, translation p50 {tra:.1f} mm ({n} foot-frames)"
-        )
-    except ImportError as err:
-        print(f"foot pose: fit_feet unavailable ({err})")
+        print(f"foot pose after fit_feet, session template, {name}: rotation p50 {rot:.2f} deg, "
+              f"translation p50 {tra:.1f} mm ({n} foot-frames)")  # fmt: skip
     print(json.dumps({"fps": round(fps, 1), "marker_err_mm_p50": round(score.err_mm_p50, 3),
                       "marker_err_mm_p95": round(score.err_mm_p95, 3)}))  # fmt: skip
     return 0

@@ -205,7 +205,8 @@ def _regions(colour, depth_m, K, tables: _Tables, cfg: TrackerConfig, floor) -> 
     s = cfg.coarse_step
     h, w = colour.shape[:2]
     small = cv2.resize(colour, (w // s, h // s), interpolation=cv2.INTER_AREA)
-    lab = _label_image(cv2.cvtColor(small, cv2.COLOR_RGB2HSV), tables, coarse=True)
+    hsv = cv2.cvtColor(small, cv2.COLOR_RGB2HSV)
+    lab = _label_image(hsv, tables, coarse=True)
     mask = lab > 0
     if floor is not None:  # drop coarse pixels whose depth puts them on the floor (holes stay in)
         fx, fy, cx, cy = (float(v) for v in K)
@@ -213,7 +214,10 @@ def _regions(colour, depth_m, K, tables: _Tables, cfg: TrackerConfig, floor) -> 
         v, u = np.mgrid[s // 2 : h : s, s // 2 : w : s][:, : lab.shape[0], : lab.shape[1]]
         height = floor[0] * (u - cx) / fx * z + floor[1] * (v - cy) / fy * z + floor[2] * z + floor[3]
         mask &= (z <= 0) | (height > 0.5 * cfg.min_height)
-    n, _, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    n, comp, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    # a marker shows its full colour in at least one coarse pixel; trousers, shoes and floor of a
+    # similar hue pass only the relaxed floors
+    strict = np.bincount(comp[_label_image(hsv, tables) > 0], minlength=n) > 0
     # the largest a marker can look: its disc at the nearest valid depth, stretched by motion blur
     f_mean = float(np.sqrt(K[0] * K[1]))
     max_area = np.pi * (f_mean * cfg.marker_radius / cfg.depth_range[0]) ** 2 * cfg.area_ratio[1] / (s * s)
@@ -221,7 +225,7 @@ def _regions(colour, depth_m, K, tables: _Tables, cfg: TrackerConfig, floor) -> 
     pad = s + 2
     for i in range(1, n):
         x, y, bw, bh, area = stats[i]
-        if area > max_area:
+        if area > max_area or not strict[i]:
             continue
         x0, y0 = max(0, x * s - pad), max(0, y * s - pad)
         x1, y1 = min(w, (x + bw) * s + pad), min(h, (y + bh) * s + pad)
@@ -263,30 +267,33 @@ def _candidates(colour, depth_m, K, tables, cfg, floor=None) -> list[_Candidate]
             mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, _KERNEL)  # fill specular highlights
             mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, _KERNEL)  # drop speckle
             n, comp, stats, cent = cv2.connectedComponentsWithStats(mask, connectivity=8)
+            lo, hi = cfg.depth_range
             for i in range(1, n):
                 area = float(stats[i, cv2.CC_STAT_AREA])
                 if area < cfg.min_area_px:
                     continue
                 bx, by, bw, bh = stats[i, :4]
-                sub = comp[by : by + bh, bx : bx + bw] == i
-                z = dep[by : by + bh, bx : bx + bw][sub]
-                z = z[(z >= cfg.depth_range[0]) & (z <= cfg.depth_range[1])]  # holes (0) drop out here
+                iy, ix = np.nonzero(comp[by : by + bh, bx : bx + bw] == i)
+                z_all = dep[by + iy, bx + ix]
+                valid = (z_all >= lo) & (z_all <= hi)  # holes (0) drop out here
+                z = z_all[valid]
                 if z.size < max(cfg.min_depth_pixels, cfg.min_depth_fraction * area):
                     continue
                 # the marker is the nearest surface under its colour mask: the mask's rim (colour bleed,
-                # motion blur) may cover the shoe or the floor behind it, never something in front
+                # motion blur) may cover the shoe or the floor behind it
                 z = np.sort(z)
                 anchor = float(z[len(z) // 5])
-                z = z[(z >= anchor - r) & (z <= anchor + 1.5 * r)]
+                z = z[(z >= anchor - r) & (z <= anchor + 1.5 * r)]  # still sorted
                 if z.size < cfg.min_depth_pixels:
                     continue
-                zm = float(np.median(z))
+                zm = float(z[len(z) // 2])
                 disc = np.pi * (f_mean * r / zm) ** 2
                 ratio = area / disc
                 if not (cfg.area_ratio[0] <= ratio <= cfg.area_ratio[1]):
                     continue
-                m = cv2.moments(sub.astype(np.uint8), binaryImage=True)
-                mu20, mu02, mu11 = m["mu20"] / m["m00"], m["mu02"] / m["m00"], m["mu11"] / m["m00"]
+                # shape: the ratio of the principal axes of the blob's pixels
+                dx, dy = ix - (cent[i, 0] - bx), iy - (cent[i, 1] - by)
+                mu20, mu02, mu11 = float(dx @ dx) / area, float(dy @ dy) / area, float(dx @ dy) / area
                 spread = np.sqrt(((mu20 - mu02) / 2) ** 2 + mu11**2)
                 l1, l2 = (mu20 + mu02) / 2 + spread, (mu20 + mu02) / 2 - spread
                 if l2 <= 0 or np.sqrt(l1 / l2) > cfg.max_elongation:
@@ -296,16 +303,13 @@ def _candidates(colour, depth_m, K, tables, cfg, floor=None) -> list[_Candidate]
                 # a blurred marker is smeared over whatever lies around it, nearer or farther, while the
                 # depth is taken at one instant: the marker itself is at the middle of the smear
                 core_r = max(1.5, cfg.core_radius * f_mean * r / zm)
-                gy, gx = np.ogrid[by : by + bh, bx : bx + bw]
-                core = sub & ((gx - cent[i, 0]) ** 2 + (gy - cent[i, 1]) ** 2 <= core_r**2)
-                zc = dep[by : by + bh, bx : bx + bw][core]
-                zc = zc[(zc >= cfg.depth_range[0]) & (zc <= cfg.depth_range[1])]
+                zc = z_all[valid & (dx * dx + dy * dy <= core_r * core_r)]
                 offset = cfg.depth_offset
                 if zc.size >= cfg.min_depth_pixels:
                     zc = np.sort(zc)
                     if zc[(9 * len(zc)) // 10] - zc[len(zc) // 10] > cfg.max_core_spread * r:
                         continue  # the middle of the blob is not one sphere: the marker's depth is lost
-                    zm = float(np.median(zc))
+                    zm = float(zc[len(zc) // 2])
                     # over the inner 60 % of a sphere's disc the median depth is 0.9 r in front of the centre
                     offset = cfg.depth_offset * np.sqrt(1 - cfg.core_radius**2 / 2) / np.sqrt(0.5)
                 ray = np.array([(u - cx) / fx, (v - cy) / fy, 1.0])
@@ -719,8 +723,10 @@ def foot_pose_errors(
     template: np.ndarray,
     floor_normal_camera: np.ndarray,
     T_camera_foot_true: np.ndarray,
+    fit_kinds: tuple[int, ...] = (1, 2),
 ) -> PoseScore:
-    """Foot poses fitted to tracked markers (`fit_feet`) against the true ones (T, 2, 4, 4)."""
+    """Foot poses fitted to tracked markers (`fit_feet`) against the true ones (T, 2, 4, 4), over the
+    foot-frames whose fit is of one of `fit_kinds` (2 = 3D fit, 1 = planar fit from two markers)."""
     from ._procrustes import fit_feet
 
     fit = fit_feet(
@@ -734,8 +740,9 @@ def foot_pose_errors(
     R_true, t_true = T_camera_foot_true[..., :3, :3], T_camera_foot_true[..., :3, 3]
     dR = np.einsum("...ji,...jk->...ik", R_true, R)
     cos = np.clip((np.trace(dR, axis1=-2, axis2=-1) - 1) / 2, -1, 1)
-    rot = np.degrees(np.arccos(cos))[kind > 0]
-    trans = np.linalg.norm(t - t_true, axis=-1)[kind > 0] * 1000
+    use = np.isin(kind, fit_kinds)
+    rot = np.degrees(np.arccos(cos))[use]
+    trans = np.linalg.norm(t - t_true, axis=-1)[use] * 1000
     if rot.size == 0:
         return PoseScore(float("nan"), float("nan"), float("nan"), float("nan"), 0)
     return PoseScore(
