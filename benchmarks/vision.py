@@ -144,6 +144,9 @@ def main(argv=None) -> int:
         )
         tra = float(np.average(np.nan_to_num([p.translation_mm_p50 for p in poses]), weights=weights))
         n = sum(p.frames for p in poses)
+        if n == 0:
+            print(f"foot pose after fit_feet, session template, {name}: no foot-frames")
+            continue
         print(f"foot pose after fit_feet, session template, {name}: rotation p50 {rot:.2f} deg, "
               f"translation p50 {tra:.1f} mm ({n} foot-frames)")  # fmt: skip
     print(json.dumps({"fps": round(fps, 1), "marker_err_mm_p50": round(score.err_mm_p50, 3),
