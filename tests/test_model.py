@@ -103,3 +103,13 @@ def test_config_is_validated():
     assert LLTConfig.from_dict(__import__("json").loads(TINY.to_json())) == TINY
     with pytest.raises(ValueError, match="unknown keys"):
         LLTConfig.from_dict({"width": 3})
+
+
+def test_shipped_model_loads_and_runs():
+    from llt_jax import load_model
+
+    apply_fn, params, config = load_model()
+    assert config == LLTConfig()  # the shipped checkpoint has the default architecture
+    feats, vis = jnp.zeros((config.window, 2, 9), jnp.float32), jnp.zeros((config.window, 2), bool)
+    out = jax.jit(apply_fn)(params, feats, vis.at[:, 0].set(True))
+    assert out.shape == (config.window, 3) and bool(jnp.all(jnp.isfinite(out)))
