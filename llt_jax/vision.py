@@ -87,6 +87,10 @@ class TrackerConfig:
     min_depth_fraction: float = 0.15
     """A blob needs valid depth under at least this fraction of its pixels."""
     min_height: float = 0.012
+    max_marker_depth: float = 1.8
+    """Metres: a waist camera never sees its wearer's shoes further away; farther blobs are not searched."""
+    depth_noise_at_1m: float = 0.002
+    """Depth noise sigma at 1 m (sigma grows as z^2, RealSense D4xx-like), for the floor test."""
     core_radius: float = 0.6
     max_core_spread: float = 0.8
     """Radii: the depths in that core span at most this much on a sphere (0.2 r plus noise)."""
@@ -210,10 +214,17 @@ def _regions(colour, depth_m, K, tables: _Tables, cfg: TrackerConfig, floor) -> 
     mask = lab > 0
     if floor is not None:  # drop coarse pixels whose depth puts them on the floor (holes stay in)
         fx, fy, cx, cy = (float(v) for v in K)
-        z = depth_m[s // 2 :: s, s // 2 :: s][: lab.shape[0], : lab.shape[1]]
+        # one depth per coarse pixel: the largest of four samples in its block, so that a hole (0) in
+        # one of them does not keep a floor pixel in
+        q = max(1, s // 4)
+        z = depth_m[q::s, q::s][: lab.shape[0], : lab.shape[1]]
+        for oy, ox in ((q, s - q), (s - q, q), (s - q, s - q)):
+            z = np.maximum(z, depth_m[oy::s, ox::s][: lab.shape[0], : lab.shape[1]])
         v, u = np.mgrid[s // 2 : h : s, s // 2 : w : s][:, : lab.shape[0], : lab.shape[1]]
         height = floor[0] * (u - cx) / fx * z + floor[1] * (v - cy) / fy * z + floor[2] * z + floor[3]
-        mask &= (z <= 0) | (height > 0.5 * cfg.min_height)
+        # stereo depth noise grows as z^2: far floor needs a wider band
+        band = np.maximum(0.5 * cfg.min_height, 3.0 * cfg.depth_noise_at_1m * z * z)
+        mask &= (z <= 0) | ((height > band) & (z <= cfg.max_marker_depth))
     n, comp, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
     # a marker shows its full colour in at least one coarse pixel; trousers, shoes and floor of a
     # similar hue pass only the relaxed floors
@@ -314,6 +325,8 @@ def _candidates(colour, depth_m, K, tables, cfg, floor=None) -> list[_Candidate]
                     offset = cfg.depth_offset * np.sqrt(1 - cfg.core_radius**2 / 2) / np.sqrt(0.5)
                 ray = np.array([(u - cx) / fx, (v - cy) / fy, 1.0])
                 point = ray * zm + ray / np.linalg.norm(ray) * (offset * r)
+                if point[2] > cfg.max_marker_depth:
+                    continue
                 if floor is not None and float(floor[:3] @ point + floor[3]) < cfg.min_height:
                     continue  # on the floor: a patch of floor in a marker's colour
                 found.append(_Candidate(int(label) - 1, np.array([u, v]), point, area, disc))
