@@ -69,9 +69,12 @@ def main(argv=None) -> int:
 
     recordings = args.recordings
     if not recordings:
+        import atexit
+        import shutil
         import tempfile
 
         tmp = tempfile.mkdtemp(prefix="llt-vision-bench-")
+        atexit.register(shutil.rmtree, tmp, True)
         recordings = []
         for seed in (101, 102):
             t0 = time.perf_counter()
