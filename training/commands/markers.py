@@ -193,7 +193,9 @@ def run(args: argparse.Namespace) -> int:
                 session["floor_normal_camera"],
                 gt["T_camera_foot"][keep],
             )
-            which = "the template from " + args.template_from if args.template_from else "the calibrated template"
+            which = (
+                "the template from " + args.template_from if args.template_from else "the calibrated template"
+            )
             print(
                 f"  foot pose ({which}): rotation p50 {pose.rotation_deg_p50:.2f} deg, "
                 f"translation p50 {pose.translation_mm_p50:.1f} mm over {pose.frames} foot-frames"
