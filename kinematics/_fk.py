@@ -12,7 +12,7 @@ import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
-from ._geometry import axis_angle_matrix, make_transform, matmul3, matvec3
+from ._geometry import axis_angle_matrix, make_transform, matvec3
 from ._skeleton import Skeleton
 
 
@@ -25,48 +25,35 @@ def _as_angles(skeleton: Skeleton, q: ArrayLike) -> Array:
     return q
 
 
-def _levels(skeleton: Skeleton) -> tuple[np.ndarray, ...]:
-    """Link indices grouped by depth in the tree (both legs' links at one depth are one batched op)."""
-    depth = [0] * skeleton.n_links
-    for i, p in enumerate(skeleton.parent):
-        depth[i] = 0 if p < 0 else depth[p] + 1
-    return tuple(
-        np.asarray([i for i in range(skeleton.n_links) if depth[i] == d]) for d in range(max(depth) + 1)
-    )
-
-
 def link_rotations_translations(skeleton: Skeleton, q: ArrayLike) -> tuple[Array, Array]:
-    """`R_waist_link` (*batch, L, 3, 3) and `t_waist_link` (*batch, L, 3) of every link."""
+    """`R_waist_link` (*batch, L, 3, 3) and `t_waist_link` (*batch, L, 3) of every link.
+
+    One pass over the links (parents come first); measured on CPU, this plain walk beats a depth-by-depth
+    walk whose gathers cost more than they batch.
+    """
     q = _as_angles(skeleton, q)
     dtype = q.dtype
     batch = q.shape[:-1]
     offsets = skeleton.T_parent_link.astype(dtype)
     axes = skeleton.joint_axis.astype(dtype)
-    link_joint = np.asarray(skeleton.link_joint)
-    moving = link_joint >= 0
-    # Every link's local rotation (offset, then its joint) in one batched op; fixed links get angle 0.
-    axis_link = jnp.where(jnp.asarray(moving)[:, None], axes[np.maximum(link_joint, 0)], 0.0)
-    q_link = jnp.where(
-        jnp.broadcast_to(jnp.asarray(moving), (*batch, len(moving))), q[..., np.maximum(link_joint, 0)], 0.0
-    )
-    R_joint = axis_angle_matrix(jnp.broadcast_to(axis_link, (*batch, *axis_link.shape)), q_link)
-    R_local = matmul3(jnp.broadcast_to(offsets[:, :3, :3], R_joint.shape), R_joint)  # (*batch, L, 3, 3)
-    t_local = offsets[:, :3, 3]
-    levels = _levels(skeleton)
-    R_levels = [R_local[..., levels[0], :, :]]
-    t_levels = [jnp.broadcast_to(t_local[levels[0]], (*batch, len(levels[0]), 3))]
-    position = {int(i): (0, k) for k, i in enumerate(levels[0])}
-    for d, idx in enumerate(levels[1:], start=1):
-        parent_pos = np.asarray([position[skeleton.parent[i]][1] for i in idx])
-        R_p = R_levels[d - 1][..., parent_pos, :, :]
-        t_p = t_levels[d - 1][..., parent_pos, :]
-        R_levels.append(matmul3(R_p, R_local[..., idx, :, :]))
-        t_levels.append(t_p + matvec3(R_p, jnp.broadcast_to(t_local[idx], t_p.shape)))
-        position.update({int(i): (d, k) for k, i in enumerate(idx)})
-    order = np.argsort(np.concatenate(levels))
-    R = jnp.concatenate(R_levels, axis=-3)[..., order, :, :]
-    t = jnp.concatenate(t_levels, axis=-2)[..., order, :]
-    return R, t
+    R_joint = axis_angle_matrix(jnp.broadcast_to(axes, (*batch, *axes.shape)), q)  # (*batch, J, 3, 3)
+    Rs, ts = [], []
+    rotated = skeleton.rotated_offsets or (True,) * skeleton.n_links
+    for i, (p, j) in enumerate(zip(skeleton.parent, skeleton.link_joint, strict=True)):
+        if j >= 0 and not rotated[i]:
+            R_local = R_joint[..., j, :, :]  # identity offset rotation: skip the product
+        else:
+            R_local = jnp.broadcast_to(offsets[i, :3, :3], (*batch, 3, 3))
+            if j >= 0:
+                R_local = R_local @ R_joint[..., j, :, :]
+        t_off = jnp.broadcast_to(offsets[i, :3, 3], (*batch, 3))
+        if p < 0:
+            R, t = R_local, t_off
+        else:
+            R, t = Rs[p] @ R_local, ts[p] + matvec3(Rs[p], t_off)
+        Rs.append(R)
+        ts.append(t)
+    return jnp.stack(Rs, axis=-3), jnp.stack(ts, axis=-2)
 
 
 @jax.jit

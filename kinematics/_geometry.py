@@ -29,12 +29,18 @@ def skew(v: ArrayLike) -> Array:
 
 
 def axis_angle_matrix(axis: ArrayLike, angle: ArrayLike) -> Array:
-    """Rodrigues: rotation by `angle` about the unit `axis`. Shapes: (..., 3), (...) -> (..., 3, 3)."""
+    """Rodrigues: rotation by `angle` about the unit `axis`. Shapes: (..., 3), (...) -> (..., 3, 3).
+
+    Written as `c I + s [a]x + (1 - c) a a^T` with elementwise products only: on CPU, XLA runs batched
+    3x3 `dot`s as one tiny GEMM each, many times slower than a fused elementwise loop.
+    """
     axis = jnp.asarray(axis)
     angle = jnp.asarray(angle)[..., None, None]
     K = skew(axis)
     eye = jnp.broadcast_to(jnp.eye(3, dtype=K.dtype), K.shape)
-    return eye + jnp.sin(angle) * K + (1.0 - jnp.cos(angle)) * (K @ K)
+    outer = axis[..., :, None] * axis[..., None, :]
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    return c * eye + s * K + (1.0 - c) * outer
 
 
 def so3_exp(omega: ArrayLike) -> Array:
@@ -48,7 +54,8 @@ def so3_exp(omega: ArrayLike) -> Array:
     b = jnp.where(small, 0.5 - theta2 / 24.0, (1.0 - jnp.cos(safe_theta)) / safe_theta2)
     K = skew(omega)
     eye = jnp.broadcast_to(jnp.eye(3, dtype=K.dtype), K.shape)
-    return eye + a[..., None, None] * K + b[..., None, None] * (K @ K)
+    K2 = omega[..., :, None] * omega[..., None, :] - theta2[..., None, None] * eye  # [w]x^2, elementwise
+    return eye + a[..., None, None] * K + b[..., None, None] * K2
 
 
 def so3_log(R: ArrayLike) -> Array:
@@ -111,16 +118,6 @@ def rot_z(angle: ArrayLike) -> Array:
     return axis_angle_matrix(
         jnp.broadcast_to(jnp.asarray([0.0, 0.0, 1.0], angle.dtype), (*angle.shape, 3)), angle
     )
-
-
-def matmul3(A: Array, B: Array) -> Array:
-    """`A @ B` for stacks of small matrices as a broadcast multiply-and-sum. Shapes: (..., n, k), (..., k, m).
-
-    XLA fuses this with its neighbours on CPU, where a batched `dot_general` of 3x3 blocks is a separate,
-    slower kernel; it also sidesteps an XLA layout-verifier failure met with batched dots of vmapped FK
-    inside `lax.scan` (jax 0.10.2).
-    """
-    return jnp.sum(A[..., :, :, None] * B[..., None, :, :], axis=-2)
 
 
 def matvec3(A: Array, v: Array) -> Array:

@@ -34,7 +34,7 @@ from jax import Array
 from jax.typing import ArrayLike
 
 from ._fk import foot_poses, link_rotations_translations
-from ._geometry import rot_x, rot_y, so3_log
+from ._geometry import matvec3, rot_x, rot_y, so3_log
 from ._skeleton import CANONICAL_AXES, Skeleton
 
 # A joint closer than this to a limit counts as held by it in the implicit derivative (radians).
@@ -49,7 +49,7 @@ def _leg_angles_canonical(p_hip: Array, R_foot: Array, p_foot: Array, thigh: Arr
     straight and aim the leg at the target; every `arccos`/`arcsin` argument is clipped and `arctan2` of
     (0, 0) is 0, so no NaN.
     """
-    r = jnp.einsum("...ji,...j->...i", R_foot, p_hip - p_foot)  # ankle -> hip, in the foot frame
+    r = jnp.sum(R_foot * (p_hip - p_foot)[..., :, None], axis=-2)  # R^T (hip - ankle): in the foot frame
     rx, ry, rz = r[..., 0], r[..., 1], r[..., 2]
     C = jnp.maximum(jnp.sqrt(rx * rx + ry * ry + rz * rz), 1e-9)
     cos_knee = (C * C - thigh * thigh - shank * shank) / (2.0 * thigh * shank)
@@ -156,7 +156,9 @@ def _residual_and_jacobian(skeleton: Skeleton, q: Array, T_target: Array, rotati
     r = jnp.concatenate([dp, rotation_weight * dr], axis=-1)  # (2, 6)
     lay = _layout(skeleton)
     links = np.asarray(skeleton.joint_link)[lay.joints]  # (B, n_b)
-    z = jnp.einsum("bjkl,bjl->bjk", R[links], skeleton.joint_axis.astype(q.dtype)[lay.joints])  # (B, n_b, 3)
+    z = matvec3(
+        R[links], skeleton.joint_axis.astype(q.dtype)[lay.joints]
+    )  # joint axes, waist frame (B, n_b, 3)
     o = t[links]
     rows = []
     for e in range(2):
@@ -198,7 +200,7 @@ def _gradient_terms(skeleton, q, T_target, posture_weight, rotation_weight):
     r_rows = r.reshape(1, 12) * jnp.asarray(np.repeat(lay.uses_foot, 6, axis=-1), q.dtype)  # (B, 12)
     q_neutral = skeleton.q_neutral.astype(q.dtype)
     prior = posture_weight[lay.joints] * (q_neutral[lay.joints] - q[lay.joints])
-    g = jnp.einsum("bri,br->bi", J, r_rows) + prior
+    g = jnp.sum(J * r_rows[:, :, None], axis=1) + prior  # J^T r
     return g, J, r_rows
 
 
@@ -232,13 +234,11 @@ def _lm_iterations(skeleton, T_target, q, posture_weight, iterations, rotation_w
 
 
 def _pose_cost(skeleton, q, T_target, rotation_weight):
-    """Per-foot squared weighted pose residual. Shapes: (..., J) -> (..., 2)."""
+    """Per-foot squared weighted pose residual. Shapes: (J,), (2, 4, 4) -> (2,)."""
     R, t = link_rotations_translations(skeleton, q)
     feet = np.asarray(skeleton.feet)
-    n = q.ndim - 1
-    T = jnp.broadcast_to(T_target, (*q.shape[:-1], 2, 4, 4)) if n else T_target
-    dp = T[..., :3, 3] - t[..., feet, :]
-    dr = so3_log(T[..., :3, :3] @ jnp.swapaxes(R[..., feet, :, :], -1, -2))
+    dp = T_target[:, :3, 3] - t[feet]
+    dr = so3_log(T_target[:, :3, :3] @ jnp.swapaxes(R[feet], -1, -2))
     return jnp.sum(dp * dp, -1) + rotation_weight**2 * jnp.sum(dr * dr, -1)
 
 
@@ -250,11 +250,13 @@ def _solve_one(iterations, rotation_weight, damping, has_init, skeleton, T_targe
         if skeleton.legs is None:
             q0 = q_init
         else:
-            # Keep the warm start per leg unless the analytic guess fits that foot better (one FK of both).
-            cost = _pose_cost(skeleton, jnp.stack([q0, q_init]), T_target, rotation_weight)
+            # Keep the warm start per leg unless the analytic guess fits that foot better. (Two FK calls:
+            # one FK of the stacked pair trips an XLA layout-verifier bug inside lax.scan, jax 0.10.2.)
+            cost_analytic = _pose_cost(skeleton, q0, T_target, rotation_weight)
+            cost_warm = _pose_cost(skeleton, q_init, T_target, rotation_weight)
             for side, leg in enumerate(skeleton.legs):
                 idx = np.asarray(leg)
-                q0 = q0.at[idx].set(jnp.where(cost[1, side] <= cost[0, side], q_init[idx], q0[idx]))
+                q0 = q0.at[idx].set(jnp.where(cost_warm[side] <= cost_analytic[side], q_init[idx], q0[idx]))
     return _lm_iterations(skeleton, T_target, q0, posture_weight, iterations, rotation_weight, damping)
 
 

@@ -124,6 +124,9 @@ class Skeleton:
     legs: tuple[tuple[int, ...], ...] | None = dataclasses.field(metadata=dict(static=True))
     """Per side, the joint indices of LEG_JOINTS in that order; None when the chain has another layout
     (then IK starts from the neutral stance or the warm start instead of the analytic guess)."""
+    rotated_offsets: tuple[bool, ...] = dataclasses.field(metadata=dict(static=True), default=())
+    """Per link, whether its fixed offset rotates (False: a pure translation, so FK skips a 3x3 product).
+    Empty means every offset may rotate. Calibration changes translations only, which keeps it valid."""
 
     @property
     def n_links(self) -> int:
@@ -269,6 +272,7 @@ def _build_template(thigh, shank, width, hip_drop, foot, ankle_height, with_toes
         joint_names=tuple(joint_names),
         feet=(feet[0], feet[1]),
         legs=tuple(legs),
+        rotated_offsets=(False,) * len(names),
     )
 
 

@@ -105,6 +105,7 @@ def skeleton_from_chain(chain, feet: tuple[str, str] = ("left_foot", "right_foot
         joint_names=tuple(joint_names),
         feet=foot_idx,
         legs=legs,
+        rotated_offsets=tuple(bool(np.abs(T[:3, :3] - np.eye(3)).max() > 1e-12) for T in offsets),
     )
 
 

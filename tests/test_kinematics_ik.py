@@ -112,8 +112,6 @@ def test_unreachable_targets_give_the_closest_straight_leg():
     beyond = jnp.linalg.norm(T[:, 0, :3, 3] - hip, axis=-1) - reach
     miss = jnp.linalg.norm(T[:, 0, :3, 3] - ankle, axis=-1)
     assert bool(jnp.all(miss <= beyond + 0.02))
-    g = jax.grad(lambda T: jnp.sum(kin.solve_ik(SK, T) ** 2))(T)
-    assert bool(jnp.all(jnp.isfinite(g)))
 
 
 def _jacobian_fd(f, x, eps=1e-6):
@@ -124,22 +122,27 @@ def _jacobian_fd(f, x, eps=1e-6):
     return jnp.stack(cols, -1)
 
 
-@pytest.mark.parametrize("below_m", [0.0, 0.1], ids=["reachable", "unreachable"])
-def test_gradients_match_finite_differences(below_m):
-    """Implicit-function gradients (forward and reverse mode) equal central differences of the solver."""
-    T = kin.foot_poses(SK, _walking_pose(1, 4)[0]).astype(jnp.float64).at[:, 2, 3].add(-below_m)
+def test_gradients_match_finite_differences():
+    """Implicit-function gradients (forward and reverse mode) equal central differences of the solver,
+    for a reachable frame and one 10 cm beyond reach (batched: one compilation for both)."""
+    T = kin.foot_poses(SK, _walking_pose(2, 4)).astype(jnp.float64)
+    T = T.at[1, :, 2, 3].add(-0.1)
 
     def f(dx):
-        return kin.solve_ik(SK, T.at[:, :3, 3].add(dx), iterations=64)
+        return kin.solve_ik(SK, T.at[..., :3, 3].add(dx), iterations=64)
 
-    x0 = jnp.zeros((2, 3), jnp.float64)
-    J_fwd = jax.jacfwd(f)(x0).reshape(SK.n_joints, 6)
-    J_fd = _jacobian_fd(f, x0)
+    x0 = jnp.zeros((2, 2, 3), jnp.float64)
+    J_fwd = jax.jacfwd(f)(x0)  # (frame, joint, frame', foot, xyz)
+    J_fd = _jacobian_fd(f, x0).reshape(J_fwd.shape)
     assert bool(jnp.all(jnp.isfinite(J_fwd)))
-    np.testing.assert_allclose(J_fwd, J_fd, atol=1e-4 * max(1.0, float(jnp.abs(J_fd).max())))
-    v = jnp.arange(SK.n_joints, dtype=jnp.float64)
-    g_rev = jax.grad(lambda x: jnp.dot(v, f(x)))(x0).reshape(6)
-    np.testing.assert_allclose(g_rev, v @ J_fwd, rtol=1e-8, atol=1e-8)
+    for frame in range(2):
+        block = J_fd[frame, :, frame]
+        np.testing.assert_allclose(
+            J_fwd[frame, :, frame], block, atol=1e-4 * max(1.0, float(jnp.abs(block).max()))
+        )
+    v = jnp.arange(2 * SK.n_joints, dtype=jnp.float64).reshape(2, SK.n_joints)
+    g_rev = jax.grad(lambda x: jnp.sum(v * f(x)))(x0)
+    np.testing.assert_allclose(g_rev, jnp.einsum("fj,fjgek->gek", v, J_fwd), rtol=1e-8, atol=1e-8)
 
 
 def test_no_recompilation_for_same_shapes():
