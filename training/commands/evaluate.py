@@ -78,8 +78,16 @@ def run(args: argparse.Namespace) -> int:
     report["data"] = list(args.data)
     out = pathlib.Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
+
+    def finite(x):  # NaN (a figure resting on no frames, an RTE of clips under 10 s) is null in JSON
+        if isinstance(x, dict):
+            return {k: finite(v) for k, v in x.items()}
+        if isinstance(x, list):
+            return [finite(v) for v in x]
+        return None if isinstance(x, float) and x != x else x
+
     with tempfile.NamedTemporaryFile("w", dir=out.parent, suffix=".tmp", delete=False) as f:
-        json.dump(report, f, indent=1)
+        json.dump(finite(report), f, indent=1, allow_nan=False)
     os.replace(f.name, out)
     if args.plots:
         for p in plot_report(sessions, preds, names, args.plots):
