@@ -93,6 +93,9 @@ def _masked_attention(q: Array, k: Array, v: Array, key_mask: Array | None) -> A
     return jnp.einsum("...hqk,...khd->...qhd", weights, v)
 
 
+_SMALL_ROWS = 256
+
+
 class StackedLinear(nnx.Module):
     """`streams` independent linear maps applied to the stream axis -2: (..., S, d_in) -> (..., S, d_out)."""
 
@@ -102,7 +105,13 @@ class StackedLinear(nnx.Module):
         self.bias = nnx.Param(jnp.zeros((streams, d_out), jnp.float32))
 
     def __call__(self, x: Array) -> Array:
-        return jnp.einsum("...si,sio->...so", x, self.kernel[...]) + _lift(self.bias[...], x.ndim)
+        kernel, bias = self.kernel[...], self.bias[...]
+        if int(np.prod(x.shape[:-2])) <= _SMALL_ROWS:
+            # Few rows (streaming inference): XLA's CPU batched dot is slow here; plain 2-D dots per stream
+            # take a third less time at batch 1 (benchmarks/model.py). Same parameters, same result.
+            ys = [x[..., s, :] @ kernel[s] for s in range(kernel.shape[0])]
+            return jnp.stack(ys, axis=-2) + _lift(bias, x.ndim)
+        return jnp.einsum("...si,sio->...so", x, kernel) + _lift(bias, x.ndim)
 
 
 class StackedLayerNorm(nnx.Module):

@@ -113,3 +113,11 @@ def test_shipped_model_loads_and_runs():
     feats, vis = jnp.zeros((config.window, 2, 9), jnp.float32), jnp.zeros((config.window, 2), bool)
     out = jax.jit(apply_fn)(params, feats, vis.at[:, 0].set(True))
     assert out.shape == (config.window, 3) and bool(jnp.all(jnp.isfinite(out)))
+
+
+def test_small_and_large_batches_take_the_same_math(tiny):
+    # StackedLinear uses per-stream 2-D dots for few rows and one einsum for many: both must agree.
+    f, _, params = tiny
+    feats, vis = _inputs(5, (1,))
+    many = f(params, jnp.repeat(feats, 40, 0), jnp.repeat(vis, 40, 0))  # 40 x 8 rows > 256
+    np.testing.assert_allclose(np.asarray(many[:1]), np.asarray(f(params, feats, vis)), rtol=1e-5, atol=1e-6)

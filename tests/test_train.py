@@ -58,6 +58,8 @@ TINY_FLAGS = [
     "4",
     "--stride",
     "5",
+    "--val-fraction",  # no validation pass in the subprocess runs: one program less to compile
+    "0",
 ]
 
 
