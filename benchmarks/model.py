@@ -73,6 +73,11 @@ def main() -> None:
 
     # --- JAX ---
     apply_fn, params = init_model(config, jax.random.key(0))
+    # Latency first, on a freshly compiled program (as a streaming caller sees it).
+    infer = jax.jit(apply_fn)
+    x1, v1 = jnp.asarray(feats[:1]), jnp.asarray(vis[:1])
+    infer(params, x1, v1).block_until_ready()
+    jax_lat = _latency_ms(lambda: infer(params, x1, v1).block_until_ready(), args.latency_calls, args.runs)
     tx = optax.adam(1e-3)
     opt_state = tx.init(params)
 
@@ -96,10 +101,6 @@ def main() -> None:
         jax.block_until_ready(state)
 
     jax_rates = [r * args.batch for r in _median_rate(jax_train, args.steps, args.runs)]
-    infer = jax.jit(apply_fn)
-    x1, v1 = jnp.asarray(feats[:1]), jnp.asarray(vis[:1])
-    infer(params, x1, v1).block_until_ready()
-    jax_lat = _latency_ms(lambda: infer(params, x1, v1).block_until_ready(), args.latency_calls, args.runs)
 
     # --- PyTorch ---
     torch.manual_seed(0)
