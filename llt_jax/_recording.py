@@ -173,6 +173,20 @@ class _Base:
         )
 
 
+class _InMemory(_Base):
+    """A source whose `colour`, `depth` and `timestamps` are arrays already in memory."""
+
+    def __len__(self) -> int:
+        return len(self.timestamps)
+
+    def __iter__(self) -> Iterator[Frame]:
+        previous = None
+        for i, t in enumerate(self.timestamps):
+            frame = self._frame(i, t, self.colour[i], self.depth[i], previous)
+            previous = _latest(previous, frame.timestamp)
+            yield frame
+
+
 class FolderSource(_Base):
     """A recording folder (docs/vision.md, "Folder format")."""
 
@@ -231,7 +245,7 @@ class FolderSource(_Base):
             yield frame
 
 
-class NpzSource(_Base):
+class NpzSource(_InMemory):
     """A recording in one `.npz` (docs/vision.md, "Single-file format"). Loaded into memory at open."""
 
     def __init__(self, path: str | os.PathLike):
@@ -266,18 +280,8 @@ class NpzSource(_Base):
             )
         self.image_size = (int(self.colour.shape[2]), int(self.colour.shape[1]))
 
-    def __len__(self) -> int:
-        return len(self.timestamps)
 
-    def __iter__(self) -> Iterator[Frame]:
-        previous = None
-        for i, t in enumerate(self.timestamps):
-            frame = self._frame(i, t, self.colour[i], self.depth[i], previous)
-            previous = _latest(previous, frame.timestamp)
-            yield frame
-
-
-class ArraySource(_Base):
+class ArraySource(_InMemory):
     """Frames held in memory (what the renderer returns; also handy in tests)."""
 
     def __init__(
@@ -300,16 +304,6 @@ class ArraySource(_Base):
         )
         self.ground_truth = ground_truth
         self.image_size = (int(colour.shape[2]), int(colour.shape[1]))
-
-    def __len__(self) -> int:
-        return len(self.timestamps)
-
-    def __iter__(self) -> Iterator[Frame]:
-        previous = None
-        for i, t in enumerate(self.timestamps):
-            frame = self._frame(i, t, self.colour[i], self.depth[i], previous)
-            previous = _latest(previous, frame.timestamp)
-            yield frame
 
 
 def _import_realsense():
