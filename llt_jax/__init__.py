@@ -41,6 +41,14 @@ from ._rotations import se2_from_xy_yaw as se2_from_xy_yaw
 from ._rotations import so3_exp as so3_exp
 from ._rotations import transform_points as transform_points
 from ._rotations import yaw_of as yaw_of
+from ._tracker import StreamingTracker as StreamingTracker
+from ._tracker import Tracker as Tracker
+from ._tracker import TrackerFrame as TrackerFrame
+from ._tracker import TrackerState as TrackerState
+from ._tracker import init_state as init_state
+from ._tracker import make_tracker as make_tracker
+from ._tracker import track_batch as track_batch
+from ._tracker import tracker_step as tracker_step
 from ._trajectory import integrate_labels as integrate_labels
 from ._trajectory import labels_from_trajectory as labels_from_trajectory
 from ._trajectory import smooth_heading as smooth_heading

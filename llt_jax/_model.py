@@ -139,12 +139,15 @@ class Block(nnx.Module):
         self.ffn_in = StackedLinear(streams, d, ffn_factor * d, rngs=rngs)
         self.ffn_out = StackedLinear(streams, ffn_factor * d, d, rngs=rngs)
 
-    def __call__(self, x: Array, key_mask: Array | None) -> Array:
-        """key_mask: (..., N, S) bool (True = attend to this frame) or None."""
+    def __call__(self, x: Array, key_mask: Array | None, last_only: bool = False) -> Array:
+        """key_mask: (..., N, S) bool (True = attend to this frame) or None. With `last_only` only the last
+        frame's query is computed and (..., 1, S, d) returned (what streaming inference needs)."""
         *lead, n, s, d = x.shape
         qkv = self.qkv(self.norm1(x)).reshape(*lead, n, s, 3, self.heads, d // self.heads)
         # Streams become a batch axis of the attention: (..., S, N, H, Dh).
         q, k, v = (jnp.moveaxis(qkv[..., i, :, :], -4, -3) for i in range(3))
+        if last_only:
+            q, x, n = q[..., -1:, :, :], x[..., -1:, :, :], 1
         mask = None if key_mask is None else jnp.moveaxis(key_mask, -1, -2)
         y = _masked_attention(q, k, v, mask)
         y = jnp.moveaxis(y, -3, -4).reshape(*lead, n, s, d)
@@ -183,7 +186,9 @@ class LowerLimbTransformer(nnx.Module):
         self.mlp = StackedLinear(1, d, c.mlp_hidden, rngs=rngs)
         self.head = StackedLinear(1, c.mlp_hidden, 3, rngs=rngs)
 
-    def __call__(self, features: Array, visible: Array) -> Array:
+    def __call__(self, features: Array, visible: Array, last_only: bool = False) -> Array:
+        """With `last_only` the output is (..., 1, 3), the last frame's, computed without the other frames'
+        fusion queries and heads (streaming inference; same values as the full output's last frame)."""
         c = self.config
         assert features.shape[-3:] == (c.window, 2, N_FEATURES), features.shape
         assert visible.shape == features.shape[:-1], (visible.shape, features.shape)
@@ -201,8 +206,11 @@ class LowerLimbTransformer(nnx.Module):
         x = jnp.where(seen, x, 0.0)
         *lead, n, s, d = x.shape
         z = x.reshape(*lead, n, 1, s * d)
-        for block in self.fusion_blocks:
-            z = block(z, None)
+        blocks = list(self.fusion_blocks)
+        if last_only and not blocks:
+            z = z[..., -1:, :, :]
+        for i, block in enumerate(blocks):
+            z = block(z, None, last_only=last_only and i == len(blocks) - 1)
         z = self.fusion_norm(z)
         y = self.head(jax.nn.gelu(self.mlp(z)))[..., 0, :]
         return y * _lift(jnp.asarray(c.label_scale, jnp.float32), y.ndim)
@@ -226,8 +234,8 @@ def _init_params(config: LLTConfig, key: Array) -> Any:
 def make_apply(graphdef: nnx.GraphDef) -> ApplyFn:
     """The pure inference function of a split module: `apply_fn(params, features, visible)`."""
 
-    def apply_fn(params: Any, features: Array, visible: Array) -> Array:
-        return nnx.merge(graphdef, nnx.State(params))(features, visible)
+    def apply_fn(params: Any, features: Array, visible: Array, last_only: bool = False) -> Array:
+        return nnx.merge(graphdef, nnx.State(params))(features, visible, last_only=last_only)
 
     return apply_fn
 

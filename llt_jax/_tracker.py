@@ -1,0 +1,450 @@
+"""The streaming tracker: shoe markers in, the embodied avatar out, one jitted call per frame.
+
+DESIGN.md's pipeline, composed. Per frame t with timestamp tau_t:
+
+1. The trunk moves by the previous frame's estimate over the real time step `dt = tau_t - tau_{t-1}`:
+   `psi_t = psi_{t-1} + omega_{t-1} dt`, `p_t = p_{t-1} + dt R(psi_{t-1}) v_{t-1}`, with
+   `omega = theta * fps` (the model predicts the turn per frame at the data's nominal rate). For the nominal
+   step this is exactly `integrate_labels`; after a dropped frame the turn and the path scale with the
+   time that really passed.
+2. Both feet are fitted (`fit_feet`) and their features (`features_from_fit`, floor frame) pushed into a
+   ring buffer of N frames. The buffer starts as N invisible frames, so a recording that begins with no
+   feet in view needs no special case: the model masks them.
+3. The LLT on the buffer; the last frame's output is this frame's `(v_fwd, v_left, theta)`.
+4. The trunk pose: heading psi_t, roll and pitch from the floor normal seen by the camera, the standing
+   waist height of the skeleton.
+5. The feet in the waist frame; a foot that is not seen is extrapolated (`kinematics.extrapolate_step`:
+   a short regression line that decays to the neutral stance); leg IK warm-started from the previous
+   frame's angles.
+
+`TrackerState` is a pytree; `tracker_step` is one jitted call with no host round trip and no
+recompilation from frame to frame. `track_batch` runs a whole recording at once (fits and the LLT over
+every window vectorised, the integration by cumulative sums, the feet and IK in one `lax.scan`) and gives
+the same trajectory as stepping frame by frame (tests/test_tracker.py).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+from jax.typing import ArrayLike
+
+import kinematics as kin
+
+from ._procrustes import features_from_fit, fit_feet
+from ._rotations import floor_frame, make_transform, rot_z
+
+N_FEATURES = 9
+
+
+@functools.partial(
+    jax.tree_util.register_dataclass,
+    data_fields=[
+        "params",
+        "template",
+        "T_waist_camera",
+        "skeleton",
+        "Ts_neutral",
+        "waist_height",
+        "fps",
+    ],
+    meta_fields=["apply_fn", "window", "ik_iterations", "history", "horizon_s", "decay_s"],
+)
+@dataclasses.dataclass(frozen=True)
+class Tracker:
+    """Everything constant over a recording: the model, the shoe template, the mount and the body.
+
+    Build it with `make_tracker`. It is a pytree (the model function and sizes are static), so it can be
+    passed to jitted functions; one `Tracker` compiles `tracker_step` once.
+    """
+
+    params: Any
+    template: Array
+    """Shape: (2, 3, 3). Marker positions in each foot's frame (standing calibration)."""
+    T_waist_camera: Array
+    """Shape: (4, 4). The camera mount."""
+    skeleton: kin.Skeleton
+    Ts_neutral: Array
+    """Shape: (2, 4, 4). Foot frames of the neutral stance in the waist frame (where lost feet settle)."""
+    waist_height: Array
+    """Shape: (). Height of the waist above the floor when standing (metres)."""
+    fps: Array
+    """Shape: (). The data's nominal frame rate: the model's turn per frame times fps is rad/s."""
+    apply_fn: Callable[[Any, Array, Array], Array]
+    window: int
+    ik_iterations: int = 4
+    history: int = 8
+    horizon_s: float = 0.3
+    decay_s: float = 0.4
+
+
+def make_tracker(
+    template: ArrayLike,
+    T_waist_camera: ArrayLike,
+    *,
+    fps: float,
+    skeleton: kin.Skeleton | None = None,
+    model: tuple[Callable, Any, Any] | None = None,
+    ik_iterations: int = 4,
+) -> Tracker:
+    """A `Tracker` for one user and camera.
+
+    Args:
+      template: (2, 3, 3) the shoe markers in each foot's frame (`calibrate_template` on standing frames).
+      T_waist_camera: (4, 4) the mount (waist from camera).
+      fps: the recording's nominal frame rate (frames may still be dropped: timestamps give real steps).
+      skeleton: the leg chain (`kinematics.skeleton_from_subject`, `calibrate_body`); the template body
+        when None.
+      model: `(apply_fn, params, config)` from `load_model`; the shipped model when None.
+      ik_iterations: Levenberg-Marquardt steps per frame after the warm start (4: the previous frame's
+        solution is already close; tests/test_tracker.py checks the feet land within a millimetre).
+    """
+    from ._model import load_model
+
+    template = jnp.asarray(template, jnp.float32)
+    if template.shape != (2, 3, 3):
+        raise ValueError(f"template must be (2, 3, 3) (foot, marker, xyz), got {template.shape}")
+    T_waist_camera = jnp.asarray(T_waist_camera, jnp.float32)
+    if T_waist_camera.shape != (4, 4):
+        raise ValueError(f"T_waist_camera must be (4, 4), got {T_waist_camera.shape}")
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be a positive number of frames per second, got {fps}")
+    skeleton = kin.template_skeleton() if skeleton is None else skeleton
+    apply_fn, params, config = load_model() if model is None else model
+    Ts_neutral = kin.foot_poses(skeleton, skeleton.q_neutral).astype(jnp.float32)
+    sole = jnp.mean(skeleton.points_foot[..., 2])
+    waist_height = -(jnp.mean(Ts_neutral[:, 2, 3]) + sole)
+    return Tracker(
+        params=params,
+        template=template,
+        T_waist_camera=T_waist_camera,
+        skeleton=skeleton,
+        Ts_neutral=Ts_neutral,
+        waist_height=jnp.asarray(waist_height, jnp.float32),
+        fps=jnp.asarray(fps, jnp.float32),
+        apply_fn=apply_fn,
+        window=int(config.window),
+        ik_iterations=int(ik_iterations),
+    )
+
+
+class TrackerState(NamedTuple):
+    """What the tracker carries from one frame to the next (a pytree of fixed shapes)."""
+
+    features: Array
+    """Shape: (N, 2, 9). The last N frames' features, oldest first (zeros where invisible)."""
+    visible: Array
+    """Shape: (N, 2) bool."""
+    position: Array
+    """Shape: (2,). Trunk position on the floor (world, metres) at the last frame."""
+    yaw: Array
+    """Shape: (). Trunk heading at the last frame (radians, unwrapped)."""
+    velocity: Array
+    """Shape: (3,). The last frame's estimate (v_fwd, v_left in m/s, omega in rad/s)."""
+    time: Array
+    """Shape: (). Timestamp of the last frame."""
+    frames: Array
+    """Shape: () int32. Frames processed."""
+    extrapolation: kin.ExtrapolationState
+    q: Array
+    """Shape: (J,). The last frame's joint angles (IK warm start)."""
+
+
+class TrackerFrame(NamedTuple):
+    """One frame of the tracker's output (leading time axis from `track_batch`)."""
+
+    time: Array
+    """Shape: (). Timestamp (seconds)."""
+    labels: Array
+    """Shape: (3,). The model's estimate for this frame: (v_fwd, v_left) m/s and theta (radians per frame)."""
+    angular_speed: Array
+    """Shape: (). theta * fps, rad/s."""
+    T_world_waist: Array
+    """Shape: (4, 4). The trunk in the world (z up, x = initial heading)."""
+    Ts_waist_foot: Array
+    """Shape: (2, 4, 4). The IK targets: fitted foot poses where seen, extrapolated where not."""
+    Ts_world_foot: Array
+    """Shape: (2, 4, 4). The avatar's feet (forward kinematics of `q`) in the world."""
+    q: Array
+    """Shape: (J,). Joint angles (`skeleton.joint_names`)."""
+    fit_kind: Array
+    """Shape: (2,) int8. 2 = 3D fit, 1 = planar fit, 0 = not seen."""
+    marker_visible: Array
+    """Shape: (2, 3) bool."""
+
+
+def init_state(tracker: Tracker, time: ArrayLike = 0.0) -> TrackerState:
+    """The state before the first frame: an empty (invisible) window, the trunk at the origin facing +x."""
+    n = tracker.window
+    return TrackerState(
+        features=jnp.zeros((n, 2, N_FEATURES), jnp.float32),
+        visible=jnp.zeros((n, 2), bool),
+        position=jnp.zeros(2, jnp.float32),
+        yaw=jnp.zeros((), jnp.float32),
+        velocity=jnp.zeros(3, jnp.float32),
+        time=jnp.asarray(time, jnp.float32),
+        frames=jnp.zeros((), jnp.int32),
+        extrapolation=kin.init_extrapolation(tracker.history),
+        q=jnp.asarray(tracker.skeleton.q_neutral, jnp.float32),
+    )
+
+
+def _check_frame(markers, marker_visible, floor_normal_camera):
+    markers = jnp.asarray(markers, jnp.float32)
+    marker_visible = jnp.asarray(marker_visible, bool)
+    normal = jnp.asarray(floor_normal_camera, jnp.float32)
+    if markers.shape[-3:] != (2, 3, 3) or marker_visible.shape != markers.shape[:-1]:
+        raise ValueError(
+            f"markers must be (..., 2, 3, 3) and marker_visible (..., 2, 3); got {markers.shape} and "
+            f"{marker_visible.shape}"
+        )
+    if normal.shape[-1:] != (3,):
+        raise ValueError(f"floor_normal_camera must be (..., 3), got {normal.shape}")
+    return markers, marker_visible, normal
+
+
+def _safe_normal(tracker: Tracker, normal: Array) -> Array:
+    """The measured floor normal, or (where it is missing or not finite) the upright mount's."""
+    default = tracker.T_waist_camera[:3, :3].T @ jnp.array([0.0, 0.0, 1.0], jnp.float32)
+    norm = jnp.linalg.norm(jnp.where(jnp.isfinite(normal), normal, 0.0), axis=-1, keepdims=True)
+    ok = jnp.all(jnp.isfinite(normal), axis=-1, keepdims=True) & (norm > 0.5)
+    return jnp.where(ok, normal, default)
+
+
+def _features(tracker: Tracker, markers, marker_visible, normal):
+    fit = fit_feet(markers, marker_visible, tracker.template, normal)
+    features, visible = features_from_fit(fit, normal)
+    T_camera_foot = make_transform(fit.R_camera_foot, fit.t_camera_foot)
+    return features, visible, fit.fit_kind, T_camera_foot
+
+
+def _trunk(tracker: Tracker, position: Array, yaw: Array, normal: Array) -> Array:
+    """T_world_waist from the floor position and heading and the floor normal seen by the camera."""
+    R_waist_camera = tracker.T_waist_camera[:3, :3]
+    up_waist = jnp.einsum("ij,...j->...i", R_waist_camera, normal)
+    # Columns of floor_frame: the heading frame's axes in waist coordinates (x = waist x on the floor).
+    R_heading_waist = jnp.swapaxes(floor_frame(up_waist, jnp.array([1.0, 0.0, 0.0], jnp.float32)), -1, -2)
+    R = rot_z(yaw) @ R_heading_waist
+    t = jnp.concatenate(
+        [position, jnp.broadcast_to(tracker.waist_height, position.shape[:-1])[..., None]], -1
+    )
+    return make_transform(R, t)
+
+
+def _legs(tracker: Tracker, extrapolation, q_prev, T_camera_foot, visible, time):
+    """Feet in the waist frame (lost ones extrapolated) and warm-started IK: (extrapolation, targets, q)."""
+    Ts = tracker.T_waist_camera @ T_camera_foot
+    extrapolation, targets = kin.extrapolate_step(
+        extrapolation,
+        Ts,
+        visible,
+        time,
+        tracker.Ts_neutral,
+        horizon_s=tracker.horizon_s,
+        decay_s=tracker.decay_s,
+    )
+    q = kin.solve_ik(tracker.skeleton, targets, q_prev, iterations=tracker.ik_iterations)
+    return extrapolation, targets, q
+
+
+def _step(tracker: Tracker, state: TrackerState, markers, marker_visible, floor_normal_camera, time):
+    time = jnp.asarray(time, jnp.float32)
+    normal = _safe_normal(tracker, floor_normal_camera)
+    # 1. move the trunk by the previous estimate over the real time step
+    dt = jnp.where(state.frames > 0, jnp.maximum(time - state.time, 0.0), 0.0)
+    v = state.velocity
+    c, s = jnp.cos(state.yaw), jnp.sin(state.yaw)
+    position = state.position + dt * jnp.stack([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+    yaw = state.yaw + dt * v[2]
+    # 2. fit the feet, push the features
+    features, visible, fit_kind, T_camera_foot = _features(tracker, markers, marker_visible, normal)
+    window = jnp.concatenate([state.features[1:], features[None]], 0)
+    window_visible = jnp.concatenate([state.visible[1:], visible[None]], 0)
+    # 3. the LLT, last frame
+    labels = tracker.apply_fn(tracker.params, window[None], window_visible[None], last_only=True)[0, -1]
+    omega = labels[2] * tracker.fps
+    # 4, 5. trunk, feet, legs
+    T_world_waist = _trunk(tracker, position, yaw, normal)
+    extrapolation, targets, q = _legs(tracker, state.extrapolation, state.q, T_camera_foot, visible, time)
+    new_state = TrackerState(
+        features=window,
+        visible=window_visible,
+        position=position,
+        yaw=yaw,
+        velocity=jnp.stack([labels[0], labels[1], omega]),
+        time=time,
+        frames=state.frames + 1,
+        extrapolation=extrapolation,
+        q=q,
+    )
+    out = TrackerFrame(
+        time=time,
+        labels=labels,
+        angular_speed=omega,
+        T_world_waist=T_world_waist,
+        Ts_waist_foot=targets,
+        Ts_world_foot=T_world_waist @ kin.foot_poses(tracker.skeleton, q),
+        q=q,
+        fit_kind=fit_kind,
+        marker_visible=jnp.asarray(marker_visible, bool),
+    )
+    return new_state, out
+
+
+_step_jit = jax.jit(_step, donate_argnums=())
+
+
+def tracker_step(
+    tracker: Tracker,
+    state: TrackerState,
+    markers: ArrayLike,
+    marker_visible: ArrayLike,
+    floor_normal_camera: ArrayLike,
+    time: ArrayLike,
+) -> tuple[TrackerState, TrackerFrame]:
+    """One frame: markers (2, 3, 3) in the camera frame, their visibility (2, 3), the floor normal (3,)
+    in the camera frame (NaN when unknown: the mount's is used) and the timestamp (seconds).
+
+    Returns the new state and this frame's `TrackerFrame`. Jitted; the shapes never change, so it
+    compiles once per `Tracker`.
+    """
+    return _step_jit(tracker, state, markers, marker_visible, floor_normal_camera, time)
+
+
+@functools.partial(jax.jit, static_argnames=("chunk",))
+def _batch(tracker: Tracker, markers, marker_visible, normals, times, chunk: int):
+    n, T = tracker.window, markers.shape[0]
+    normal = _safe_normal(tracker, normals)
+    features, visible, fit_kind, T_camera_foot = _features(tracker, markers, marker_visible, normal)
+    # The LLT on every frame's window (N - 1 invisible frames before the first, as the stream starts).
+    padded = jnp.concatenate([jnp.zeros((n - 1, 2, N_FEATURES), features.dtype), features], 0)
+    padded_visible = jnp.concatenate([jnp.zeros((n - 1, 2), bool), visible], 0)
+    offsets = jnp.arange(n)
+
+    def last(t):
+        idx = t + offsets
+        return tracker.apply_fn(tracker.params, padded[idx][None], padded_visible[idx][None], last_only=True)[
+            0, -1
+        ]
+
+    labels = jax.lax.map(last, jnp.arange(T), batch_size=chunk)
+    omega = labels[:, 2] * tracker.fps
+    # Integration with the real time steps: frame t moves by frame t-1's estimate over tau_t - tau_{t-1}.
+    dt = jnp.maximum(times[1:] - times[:-1], 0.0)
+    yaw = jnp.concatenate([jnp.zeros(1, jnp.float32), jnp.cumsum(dt * omega[:-1])])
+    c, s = jnp.cos(yaw[:-1]), jnp.sin(yaw[:-1])
+    steps = dt[:, None] * jnp.stack(
+        [c * labels[:-1, 0] - s * labels[:-1, 1], s * labels[:-1, 0] + c * labels[:-1, 1]], -1
+    )
+    position = jnp.concatenate([jnp.zeros((1, 2), jnp.float32), jnp.cumsum(steps, 0)], 0)
+    T_world_waist = _trunk(tracker, position, yaw, normal)
+
+    def body(carry, x):
+        extrapolation, q = carry
+        T_cf, vis, t = x
+        extrapolation, targets, q = _legs(tracker, extrapolation, q, T_cf, vis, t)
+        return (extrapolation, q), (targets, q)
+
+    start = init_state(tracker)
+    _, (targets, q) = jax.lax.scan(body, (start.extrapolation, start.q), (T_camera_foot, visible, times))
+    return TrackerFrame(
+        time=times,
+        labels=labels,
+        angular_speed=omega,
+        T_world_waist=T_world_waist,
+        Ts_waist_foot=targets,
+        Ts_world_foot=T_world_waist[:, None] @ kin.foot_poses(tracker.skeleton, q),
+        q=q,
+        fit_kind=fit_kind,
+        marker_visible=marker_visible,
+    )
+
+
+def track_batch(
+    tracker: Tracker,
+    markers: ArrayLike,
+    marker_visible: ArrayLike,
+    floor_normal_camera: ArrayLike,
+    timestamps: ArrayLike,
+    *,
+    chunk: int = 256,
+) -> TrackerFrame:
+    """A whole recording at once (offline): (T, 2, 3, 3), (T, 2, 3), (T, 3) or (3,), (T,) -> `TrackerFrame`
+    with a leading time axis, equal to stepping `tracker_step` through the frames.
+
+    `chunk` windows go through the LLT together (memory: chunk x N x 2 x 9 floats)."""
+    markers, marker_visible, normals = _check_frame(markers, marker_visible, floor_normal_camera)
+    if markers.ndim != 4:
+        raise ValueError(f"markers must be (T, 2, 3, 3) for a batch, got {markers.shape}")
+    T = markers.shape[0]
+    normals = jnp.broadcast_to(normals, (T, 3))
+    times = np.asarray(timestamps, np.float64)
+    if times.shape != (T,):
+        raise ValueError(f"timestamps must be ({T},), got {times.shape}")
+    if T and np.any(np.diff(times) < 0):
+        bad = int(np.flatnonzero(np.diff(times) < 0)[0]) + 1
+        raise ValueError(f"timestamps go backwards at frame {bad} ({times[bad - 1]} -> {times[bad]} s)")
+    return _batch(
+        tracker, markers, marker_visible, normals, jnp.asarray(times - times[0], jnp.float32), chunk
+    )
+
+
+class StreamingTracker:
+    """A convenience around `tracker_step` for live use: holds the state, takes timestamps in any epoch
+    (float64 on the host; the jitted step sees seconds since the first frame, float32-safe) and runs the
+    OpenCV front end for raw RGB-D frames.
+
+        stream = StreamingTracker(make_tracker(template, T_waist_camera, fps=30))
+        for frame in source:                 # llt_jax.FrameSource
+            out = stream.push_frame(frame)   # TrackerFrame of numpy arrays
+    """
+
+    def __init__(self, tracker: Tracker, vision_config: Any = None):
+        from . import vision
+
+        self.tracker = tracker
+        self.state = init_state(tracker)
+        self.origin: float | None = None
+        self.vision_config = vision.TrackerConfig() if vision_config is None else vision_config
+        self.vision_state = vision.TrackerState.initial()
+        self.last_detection = None
+
+    def push_markers(self, markers, marker_visible, floor_normal_camera, timestamp: float) -> TrackerFrame:
+        """One frame of markers (2, 3, 3), visibility (2, 3), floor normal (3,) and its timestamp."""
+        timestamp = float(timestamp)
+        if self.origin is None:
+            self.origin = timestamp
+        t = timestamp - self.origin
+        if t < float(self.state.time) and int(self.state.frames) > 0:
+            raise ValueError(
+                f"timestamp {timestamp} s is earlier than the previous frame's "
+                f"({float(self.state.time) + self.origin} s)"
+            )
+        self.state, out = tracker_step(
+            self.tracker, self.state, markers, marker_visible, floor_normal_camera, np.float32(t)
+        )
+        return out
+
+    def push_frame(self, frame) -> TrackerFrame:
+        """One RGB-D `Frame`: the vision front end (markers), then `push_markers`. An unusable frame
+        counts as a frame with no markers seen (the trunk coasts, the feet are extrapolated)."""
+        from . import vision
+
+        det, self.vision_state = vision.track_frame(
+            frame, self.vision_state, self.vision_config, np.asarray(self.tracker.template)
+        )
+        self.last_detection = det
+        normal = (
+            frame.floor_normal_camera
+            if frame.floor_normal_camera is not None
+            else self.vision_state.floor_normal
+        )
+        normal = np.full(3, np.nan, np.float32) if normal is None else np.asarray(normal, np.float32)
+        return self.push_markers(det.markers, det.marker_visible, normal, frame.timestamp)

@@ -1,0 +1,190 @@
+"""The streaming tracker (llt_jax._tracker): stream == batch, no recompilation, lost feet, gaps."""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import kinematics as kin
+import llt_jax as L
+from llt_jax import _tracker
+from training.simulator import simulate_session
+
+
+@pytest.fixture(scope="module")
+def session():
+    return simulate_session(11, 0.25)  # 15 s at 25 fps: stand, then walking
+
+
+@pytest.fixture(scope="module")
+def model():
+    return L.load_model()
+
+
+@pytest.fixture(scope="module")
+def tracker(session, model):
+    skeleton = kin.skeleton_from_subject(json.loads(str(session["subject"])))
+    return L.make_tracker(
+        session["template"],
+        session["T_waist_camera"],
+        fps=float(session["fps"]),
+        skeleton=skeleton,
+        model=model,
+    )
+
+
+def _stream(tracker, markers, visible, normals, times):
+    state = L.init_state(tracker)
+    outs = []
+    for i in range(len(times)):
+        state, out = L.tracker_step(tracker, state, markers[i], visible[i], normals[i], np.float32(times[i]))
+        outs.append(out)
+    return state, jax.tree.map(lambda *xs: np.stack(xs), *outs)
+
+
+def test_stream_equals_batch_and_compiles_once(session, tracker):
+    args = (session["markers"], session["marker_visible"], session["floor_normal_camera"])
+    times = session["timestamps"] - session["timestamps"][0]
+    _stream(tracker, *(a[:3] for a in args), times[:3])  # compile
+    before = _tracker._step_jit._cache_size()
+    state, stream = _stream(tracker, *args, times)
+    assert _tracker._step_jit._cache_size() == before, "tracker_step recompiled between frames"
+    batch = L.track_batch(tracker, *args, session["timestamps"])
+    np.testing.assert_allclose(stream.labels, batch.labels, atol=2e-5)
+    np.testing.assert_allclose(stream.T_world_waist, batch.T_world_waist, atol=1e-4)
+    # Joint angles: float rounding differs between the scan and the step; near a straight knee the hip and
+    # ankle pitch trade off along an ill-conditioned direction, so compare angles loosely, the feet tightly.
+    np.testing.assert_allclose(stream.q, batch.q, atol=2e-3)
+    np.testing.assert_allclose(stream.Ts_world_foot, batch.Ts_world_foot, atol=2e-3)
+    np.testing.assert_array_equal(stream.fit_kind, batch.fit_kind)
+    assert int(state.frames) == len(times)
+    # the estimate is the shipped model's on the same windows as the offline evaluation's (causal part)
+    from training.evaluate import predict_session
+
+    apply_fn, params, config = L.load_model()
+    offline = predict_session(apply_fn, params, config, session)
+    n = config.window
+    np.testing.assert_allclose(batch.labels[n - 1 :], offline[n - 1 :], atol=2e-5)
+
+
+def test_trajectory_follows_the_walk(session, tracker):
+    out = L.track_batch(
+        tracker,
+        session["markers"],
+        session["marker_visible"],
+        session["floor_normal_camera"],
+        session["timestamps"],
+    )
+    true = session["T_world_waist"][:, :2, 3] - session["T_world_waist"][0, :2, 3]
+    walked = np.linalg.norm(np.diff(true, axis=0), axis=1).sum()
+    est = np.asarray(out.T_world_waist)[:, :2, 3]
+    est_walked = np.linalg.norm(np.diff(est, axis=0), axis=1).sum()
+    assert walked > 5.0
+    assert abs(est_walked - walked) < 0.35 * walked, (est_walked, walked)
+    # the avatar's feet are where the IK was asked to put them (reachable targets)
+    F = kin.foot_poses(tracker.skeleton, out.q)
+    dp = np.linalg.norm(np.asarray(F[..., :3, 3] - out.Ts_waist_foot[..., :3, 3]), axis=-1)
+    assert np.median(dp) < 1e-3, np.median(dp)
+    assert np.all(np.isfinite(np.asarray(out.q)))
+    q = np.asarray(out.q)
+    assert np.all(q >= np.asarray(tracker.skeleton.lower) - 1e-5) and np.all(
+        q <= np.asarray(tracker.skeleton.upper) + 1e-5
+    )
+    # height and tilt: the waist stays upright and at standing height
+    np.testing.assert_allclose(np.asarray(out.T_world_waist)[:, 2, 3], float(tracker.waist_height), atol=1e-5)
+    assert np.all(np.asarray(out.T_world_waist)[:, 2, 2] > np.cos(np.deg2rad(20)))
+
+
+def test_starts_with_no_feet_and_loses_them_for_seconds(session, tracker):
+    visible = session["marker_visible"].copy()
+    visible[:60] = False  # begins with no feet in view (2.4 s)
+    visible[200:300] = False  # both feet hidden for 4 s mid-walk
+    markers = np.where(visible[..., None], session["markers"], np.nan)  # hidden markers may be NaN
+    out = L.track_batch(tracker, markers, visible, session["floor_normal_camera"], session["timestamps"])
+    for leaf in jax.tree.leaves(out):
+        assert np.all(np.isfinite(np.asarray(leaf, np.float64)))
+    assert np.all(np.asarray(out.fit_kind)[:60] == 0)
+    # with no foot ever seen the feet are the neutral stance
+    np.testing.assert_allclose(
+        out.Ts_waist_foot[:60], np.broadcast_to(tracker.Ts_neutral, (60, 2, 4, 4)), atol=1e-5
+    )
+    # after seconds out of view a foot has settled into the neutral stance (horizon 0.3 s, decay 0.4 s)
+    np.testing.assert_allclose(out.Ts_waist_foot[299, :, :3, 3], tracker.Ts_neutral[:, :3, 3], atol=0.01)
+    # and is tracked again at once when it reappears
+    seen = np.asarray(out.fit_kind)[300:] > 0
+    assert seen.any()
+
+
+def _constant_model(labels):
+    def apply_fn(params, features, visible, last_only=False):
+        n = 1 if last_only else features.shape[-3]
+        return jnp.broadcast_to(jnp.asarray(labels, jnp.float32), (*features.shape[:-3], n, 3))
+
+    return apply_fn, {}, L.LLTConfig()
+
+
+def test_integration_uses_real_time_steps(session):
+    # A model that always answers 1 m/s forward, 0.02 rad per frame at 25 fps (0.5 rad/s): with gaps in the
+    # timestamps the trunk must move by the time that really passed.
+    tracker = L.make_tracker(
+        session["template"], session["T_waist_camera"], fps=25.0, model=_constant_model([1.0, 0.0, 0.02])
+    )
+    times = np.cumsum(np.r_[0.0, np.full(29, 0.04), [0.4], np.full(19, 0.04), [1.0], np.full(9, 0.04)])
+    T = len(times)
+    m, v, n = (session[k][:T] for k in ("markers", "marker_visible", "floor_normal_camera"))
+    _, stream = _stream(tracker, m, v, n, times)
+    batch = L.track_batch(tracker, m, v, n, times)
+    yaw = 0.5 * times  # omega * t
+    np.testing.assert_allclose(
+        np.asarray(L.yaw_of(stream.T_world_waist[:, :3, :3])), L.wrap_angle(yaw), atol=1e-4
+    )
+    # the path: p(t) = integral of R(yaw) (1, 0), stepping with the heading at the start of each step
+    steps = np.diff(times)[:, None] * np.stack([np.cos(yaw[:-1]), np.sin(yaw[:-1])], -1)
+    expected = np.concatenate([np.zeros((1, 2)), np.cumsum(steps, 0)])
+    np.testing.assert_allclose(stream.T_world_waist[:, :2, 3], expected, atol=1e-4)
+    np.testing.assert_allclose(batch.T_world_waist[:, :2, 3], expected, atol=1e-4)
+
+
+def test_streaming_tracker_wrapper_and_errors(session, tracker):
+    stream = L.StreamingTracker(tracker)
+    epoch = 1.7e9  # camera timestamps in seconds since 1970: float32 would lose them
+    outs = [
+        stream.push_markers(
+            session["markers"][i],
+            session["marker_visible"][i],
+            session["floor_normal_camera"][i],
+            epoch + 0.04 * i,
+        )
+        for i in range(5)
+    ]
+    np.testing.assert_allclose([float(o.time) for o in outs], 0.04 * np.arange(5), atol=1e-6)
+    with pytest.raises(ValueError, match="earlier than the previous frame"):
+        stream.push_markers(
+            session["markers"][5], session["marker_visible"][5], session["floor_normal_camera"][5], epoch
+        )
+    with pytest.raises(ValueError, match="template must be"):
+        L.make_tracker(np.zeros((3, 3)), np.eye(4), fps=25.0, model=_constant_model([0, 0, 0]))
+    with pytest.raises(ValueError, match="fps"):
+        L.make_tracker(session["template"], np.eye(4), fps=0.0, model=_constant_model([0, 0, 0]))
+    times = session["timestamps"][:10].copy()
+    times[5] = times[2]
+    with pytest.raises(ValueError, match="backwards at frame 5"):
+        L.track_batch(
+            tracker,
+            session["markers"][:10],
+            session["marker_visible"][:10],
+            session["floor_normal_camera"][:10],
+            times,
+        )
+    with pytest.raises(ValueError, match="markers must be"):
+        L.track_batch(
+            tracker,
+            session["markers"][:10, 0],
+            session["marker_visible"][:10],
+            session["floor_normal_camera"][:10],
+            times,
+        )
