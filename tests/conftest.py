@@ -13,6 +13,8 @@ import pathlib
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
 os.environ.setdefault("MPLBACKEND", "Agg")
+# Tests compile from scratch: no persistent XLA cache from `llt` commands run in-process or as subprocesses.
+os.environ.setdefault("LLT_JAX_CACHE", "0")
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

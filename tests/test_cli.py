@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 
@@ -29,15 +28,7 @@ def test_console_script_is_installed():
     assert "usage: llt" in done.stdout
 
 
-def test_demo_prints_what_it_did_and_writes_figures(tmp_path, capsys):
-    assert cli.main(["demo", "--seconds", "4", "--out", str(tmp_path)]) == 0
-    out = capsys.readouterr().out
-    assert "fitted 200 feet" in out and "planar fit" in out
-    figures = json.loads((tmp_path / "demo.json").read_text())
-    assert figures["frames"] == 100
-
-
 def test_bad_argument_is_an_error_without_traceback(capsys):
-    assert cli.main(["demo", "--seconds", "-1"]) == 2
+    assert cli.main(["demo", "--workers", "0"]) == 2
     err = capsys.readouterr().err
-    assert "--seconds must be positive" in err and "Traceback" not in err
+    assert "--workers must be at least 1" in err and "Traceback" not in err

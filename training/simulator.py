@@ -223,6 +223,45 @@ def sample_commands(rng: np.random.Generator, n_frames: int, fps: float, subject
     return Commands(v_fwd, v_lat, omega, act)
 
 
+# A demo walk: stand, straight, a left turn, straight, a right turn, straight, stand (`llt demo`).
+DEMO_PLAN = (
+    ("stand", 3.0, 0.0, 0.0),
+    ("walk", 5.0, 1.2, 0.0),
+    ("turn", 1.5, 1.1, 60.0),
+    ("walk", 5.0, 1.2, 0.0),
+    ("turn", 1.5, 1.1, -60.0),
+    ("walk", 5.0, 1.2, 0.0),
+    ("stand", 2.5, 0.0, 0.0),
+)
+
+
+# The same, short: a smoke test of the whole demo (`llt demo --quick`).
+QUICK_PLAN = (
+    ("stand", 2.2, 0.0, 0.0),
+    ("walk", 1.6, 1.2, 0.0),
+    ("turn", 0.8, 1.1, 60.0),
+)
+
+
+def scripted_commands(plan, fps: float) -> Commands:
+    """Commands from a plan of `(activity, seconds, v_fwd m/s, omega deg/s)` pieces, low-passed as the
+    sampled ones are (so ramps and turns look the same). `activity` is one of `ACTIVITIES`."""
+    v, w, act = [], [], []
+    for k, (name, seconds, v_fwd, omega_deg) in enumerate(plan):
+        if name not in ACTIVITIES:
+            raise ValueError(f"plan piece {k}: unknown activity {name!r} (one of {', '.join(ACTIVITIES)})")
+        if not seconds > 0:
+            raise ValueError(f"plan piece {k}: seconds must be positive, got {seconds}")
+        n = max(1, int(round(seconds * fps)))
+        v.append(np.full(n, float(v_fwd)))
+        w.append(np.full(n, np.deg2rad(float(omega_deg))))
+        act.append(np.full(n, ACTIVITIES.index(name), np.int8))
+    v, w = np.concatenate(v), np.concatenate(w)
+    return Commands(
+        _smooth(v, int(1.4 * fps)), np.zeros_like(v), _smooth(w, int(0.8 * fps)), np.concatenate(act)
+    )
+
+
 def integrate_path(cmd: Commands, fps: float) -> tuple[np.ndarray, np.ndarray]:
     """The smooth trunk path: positions (T, 2) and heading (T,), starting at the origin facing +x."""
     dt = 1.0 / fps
@@ -636,13 +675,20 @@ def simulate_motion(
     minutes: float,
     fps: float = 25.0,
     subject: dict[str, Any] | None = None,
+    plan=None,
 ) -> Motion:
-    """A walk of `minutes` at `fps`: commands -> path -> footsteps -> feet, pelvis, legs, segments."""
+    """A walk of `minutes` at `fps`: commands -> path -> footsteps -> feet, pelvis, legs, segments.
+
+    With `plan` (see `scripted_commands`) the commands follow it and `minutes` is ignored."""
     if minutes <= 0 or fps <= 0:
         raise ValueError(f"simulate_motion: minutes and fps must be positive, got {minutes}, {fps}")
     subject = sample_subject(rng) if subject is None else dict(subject)
-    n = max(2, int(round(minutes * 60.0 * fps)))
-    cmd = sample_commands(rng, n, fps, subject)
+    if plan is None:
+        n = max(2, int(round(minutes * 60.0 * fps)))
+        cmd = sample_commands(rng, n, fps, subject)
+    else:
+        cmd = scripted_commands(plan, fps)
+        n = len(cmd.v_fwd)
     path_xy, psi = integrate_path(cmd, fps)
     steps, periods = plan_footsteps(path_xy, psi, cmd, fps, subject)
     feet, contact = feet_trajectories(steps, periods, n, fps, subject)
@@ -850,6 +896,7 @@ def simulate_session(
     smoothing_window: int = 0,
     noise: Any = None,
     source_extra: dict[str, Any] | None = None,
+    plan=None,
 ) -> dict[str, np.ndarray]:
     """One validated session dict (format 1): a sampled subject, shoe template and camera rig.
 
@@ -861,7 +908,7 @@ def simulate_session(
 
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(int(seed))
     motion_ss, camera_ss = ss.spawn(2)
-    motion = simulate_motion(np.random.default_rng(motion_ss), minutes, fps)
+    motion = simulate_motion(np.random.default_rng(motion_ss), minutes, fps, plan=plan)
     rng = np.random.default_rng(camera_ss)
     template = shoe_template(motion.subject["foot_length"], motion.subject["ankle_height"], rng)
     rig = sample_rig(rng)
@@ -874,6 +921,7 @@ def simulate_session(
         "minutes": float(minutes),
         "fps": float(fps),
         "noise": dataclasses.asdict(noise),
+        **({"plan": [list(p) for p in plan]} if plan is not None else {}),
         **(source_extra or {}),
     }
     return build_session(

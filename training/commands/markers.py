@@ -43,6 +43,50 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    from llt_jax import vision
+    from training.session import save_session
+
+    session, tracked, keep, gt, template = session_from_recording(args)
+    n, fps = len(session["timestamps"]), float(session["fps"])
+    save_session(args.out, session)
+    vis = tracked.marker_visible[keep]
+    print(f"wrote {args.out}: {n} frames at {fps:.1f} fps; markers seen in {vis.mean():.1%} of marker-frames")
+    if "markers" in gt and "marker_pixels" in gt:
+        score = vision.score_markers(
+            tracked.markers[keep],
+            vis,
+            gt["markers"][keep],
+            gt["marker_visible"][keep],
+            gt["marker_pixels"][keep],
+        )
+        print(
+            f"  vs ground truth: marker error p50 {score.err_mm_p50:.1f} mm, p95 {score.err_mm_p95:.1f} mm "
+            f"(0.4-1.2 m, {score.err_count} detections); right identity {score.correct_identity:.2%}; "
+            f"reported while absent {score.reported_absent:.2%} of marker-frames "
+            f"({score.frames_reported_absent:.2%} of frames); recall {score.recall:.1%}"
+        )
+        if "T_camera_foot" in gt:
+            pose = vision.foot_pose_errors(
+                tracked.markers[keep],
+                vis,
+                template,
+                session["floor_normal_camera"],
+                gt["T_camera_foot"][keep],
+            )
+            which = (
+                "the template from " + args.template_from if args.template_from else "the calibrated template"
+            )
+            print(
+                f"  foot pose ({which}): rotation p50 {pose.rotation_deg_p50:.2f} deg, "
+                f"translation p50 {pose.translation_mm_p50:.1f} mm over {pose.frames} foot-frames"
+            )
+    return 0
+
+
+def session_from_recording(args: argparse.Namespace):
+    """Track a recording (`args.recording`, `args.standing_seconds`, `args.calibrate_colours`,
+    `args.template_from`) into a session dict. Returns (session, tracked, keep, ground_truth, template):
+    `tracked` is the `vision.TrackedRecording` of every frame, `keep` the frames the session holds."""
     import dataclasses
     import itertools
     import json
@@ -53,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
 
     from llt_jax import vision
     from llt_jax._recording import open_recording
-    from training.session import load_session, save_session
+    from training.session import load_session
 
     config = vision.TrackerConfig()
     if args.calibrate_colours > 0:
@@ -168,39 +212,7 @@ def run(args: argparse.Namespace) -> int:
         "from": source_info,
     }
     session["source"] = np.asarray(json.dumps(source_info))
-    save_session(args.out, session)
-    vis = tracked.marker_visible[keep]
-    print(f"wrote {args.out}: {n} frames at {fps:.1f} fps; markers seen in {vis.mean():.1%} of marker-frames")
-    if "markers" in gt and "marker_pixels" in gt:
-        score = vision.score_markers(
-            tracked.markers[keep],
-            vis,
-            gt["markers"][keep],
-            gt["marker_visible"][keep],
-            gt["marker_pixels"][keep],
-        )
-        print(
-            f"  vs ground truth: marker error p50 {score.err_mm_p50:.1f} mm, p95 {score.err_mm_p95:.1f} mm "
-            f"(0.4-1.2 m, {score.err_count} detections); right identity {score.correct_identity:.2%}; "
-            f"reported while absent {score.reported_absent:.2%} of marker-frames "
-            f"({score.frames_reported_absent:.2%} of frames); recall {score.recall:.1%}"
-        )
-        if "T_camera_foot" in gt:
-            pose = vision.foot_pose_errors(
-                tracked.markers[keep],
-                vis,
-                template,
-                session["floor_normal_camera"],
-                gt["T_camera_foot"][keep],
-            )
-            which = (
-                "the template from " + args.template_from if args.template_from else "the calibrated template"
-            )
-            print(
-                f"  foot pose ({which}): rotation p50 {pose.rotation_deg_p50:.2f} deg, "
-                f"translation p50 {pose.translation_mm_p50:.1f} mm over {pose.frames} foot-frames"
-            )
-    return 0
+    return session, tracked, keep, gt, template
 
 
 def _fps_guess(source) -> float:

@@ -1,0 +1,178 @@
+"""`llt track` (sessions and rendered recordings), the UDP live stream on loopback, and `llt demo`."""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+
+import cv2
+import numpy as np
+import pytest
+
+import kinematics as kin
+from training.cli import main
+from training.session import save_session
+from training.simulator import simulate_session
+from training.stream import SCHEMA, parse_stream_url
+
+
+@pytest.fixture(scope="module")
+def session_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("track") / "walk.npz"
+    save_session(path, simulate_session(21, 0.15))  # 9 s at 25 fps
+    return path
+
+
+class _Receiver:
+    """A UDP server on loopback that collects every datagram in a thread."""
+
+    def __init__(self):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.2)
+        self.port = self.sock.getsockname()[1]
+        self.messages: list[bytes] = []
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        while not self.stop.is_set():
+            try:
+                self.messages.append(self.sock.recv(65536))
+            except TimeoutError:
+                continue
+
+    def close(self):
+        self.stop.set()
+        self.thread.join()
+        self.sock.close()
+
+
+def test_track_session_with_live_stream(tmp_path, session_file, capsys):
+    rx = _Receiver()
+    try:
+        out = tmp_path / "out"
+        code = main(["track", str(session_file), "--out", str(out), "--stream", f"udp://127.0.0.1:{rx.port}"])
+        assert code == 0, capsys.readouterr().err
+        # every frame arrives (loopback, small datagrams); allow the thread a moment to drain the socket
+        for _ in range(50):
+            if len(rx.messages) >= 225:
+                break
+            threading.Event().wait(0.05)
+    finally:
+        rx.close()
+    track = np.load(out / "track.npz")
+    n = len(track["time"])
+    assert n == 225 and len(rx.messages) == n
+    msgs = [json.loads(m.decode()) for m in rx.messages]
+    assert all(m["schema"] == SCHEMA for m in msgs)
+    assert [m["frame"] for m in msgs] == list(range(n))
+    m = msgs[150]
+    assert set(m) == {"schema", "frame", "t", "trunk", "velocity", "feet", "joints"}
+    assert set(m["feet"]) == {"left", "right"} and len(m["joints"]) == 12
+    np.testing.assert_allclose(m["trunk"]["position"], track["T_world_waist"][150, :3, 3], atol=1e-5)
+    np.testing.assert_allclose(m["t"], track["time"][150], atol=1e-6)
+    np.testing.assert_allclose(list(m["joints"].values()), track["q"][150], atol=1e-6)
+    R = track["T_world_waist"][150, :3, :3]
+    w, x, y, z = m["trunk"]["quaternion_wxyz"]
+    R_q = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    np.testing.assert_allclose(R_q, R, atol=1e-5)
+    assert m["feet"]["left"]["visible"] == bool(track["fit_kind"][150, 0] > 0)
+    # the outputs: evaluation against the session's ground truth, plots, a BVH and a video of every frame
+    report = json.loads((out / "evaluation.json").read_text())
+    assert set(report["classes"]["straight"]) >= {"speed_mae_mps", "linear_in_tolerance", "linear_frames"}
+    assert {"ate_m", "rte_10s_m", "drift_pct"} <= set(report["trajectory"])
+    assert (
+        list((out / "plots").glob("figure7_*.png"))
+        and (out / "plots" / "figure8_relative_errors.png").is_file()
+    )
+    clip = kin.read_bvh(out / "avatar.bvh")
+    assert clip.values.shape[0] == n
+    video = cv2.VideoCapture(str(out / "track.mp4"))
+    assert int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == n
+    ok, frame = video.read()
+    assert ok and frame.shape[0] == 480
+    video.release()
+    printed = capsys.readouterr().out
+    assert "speed MAE" in printed and f"sent {n} frames" in printed
+
+
+def test_stream_and_batch_runs_agree(tmp_path, session_file):
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["track", str(session_file), "--out", str(a), "--no-video"]) == 0
+    assert (
+        main(["track", str(session_file), "--out", str(b), "--no-video", "--stream", "udp://127.0.0.1:9"])
+        == 0
+    )
+    ta, tb = np.load(a / "track.npz"), np.load(b / "track.npz")
+    np.testing.assert_allclose(ta["T_world_waist"], tb["T_world_waist"], atol=1e-4)
+    assert not (a / "track.mp4").exists()
+
+
+def test_track_rendered_recording(tmp_path, capsys):
+    from llt_jax._recording import write_recording
+    from training.render import RenderConfig, demo_session, render_session
+
+    s = demo_session(n_frames=70)  # stands for 1 s, then walks
+    r = render_session(s, RenderConfig(exposure_s=0.0))
+    gt = dict(r["ground_truth"])
+    gt.update({f"session.{k}": v for k, v in s.items()})
+    write_recording(
+        tmp_path / "rec.npz",
+        r["colour"],
+        r["depth"],
+        r["timestamps"],
+        r["intrinsics"],
+        floor_normal_camera=r["floor_normal_camera"],
+        ground_truth=gt,
+    )
+    out = tmp_path / "out"
+    # this mount hides the lateral markers of standing feet, so the standing calibration cannot work: the
+    # command says so, and takes the template from a session instead
+    assert main(["track", str(tmp_path / "rec.npz"), "--out", str(out), "--standing-seconds", "0.8"]) == 2
+    assert "standing calibration" in capsys.readouterr().err
+    save_session(tmp_path / "s.npz", s)
+    code = main(
+        ["track", str(tmp_path / "rec.npz"), "--out", str(out), "--template-from", str(tmp_path / "s.npz")]
+    )
+    assert code == 0
+    track = np.load(out / "track.npz")
+    assert len(track["time"]) == 70 and np.all(track["fit_kind"][:20] > 0)  # both feet while standing
+    assert (out / "evaluation.json").is_file()
+    video = cv2.VideoCapture(str(out / "track.mp4"))
+    assert int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == 70
+    video.release()
+
+
+def test_bad_inputs_are_named(tmp_path, session_file, capsys):
+    assert main(["track", str(tmp_path / "missing.npz"), "--out", str(tmp_path / "o")]) == 2
+    assert "missing.npz" in capsys.readouterr().err
+    assert main(["track", str(session_file), "--out", str(tmp_path / "o"), "--stream", "tcp://x:1"]) == 2
+    assert "udp://HOST:PORT" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="udp://HOST:PORT"):
+        parse_stream_url("udp://127.0.0.1")
+    assert parse_stream_url("udp://localhost:9870") == ("localhost", 9870)
+
+
+def test_quick_demo_writes_the_report(tmp_path, capsys):
+    from training.simulator import QUICK_PLAN
+
+    assert main(["demo", "--quick", "--out", str(tmp_path), "--workers", "2"]) == 0
+    assert "report:" in capsys.readouterr().out
+    figures = json.loads((tmp_path / "demo.json").read_text())
+    assert figures["frames"] == sum(round(seconds * 25) for _, seconds, _, _ in QUICK_PLAN)
+    assert figures["vision"]["correct_identity"] > 0.95
+    for name in ("report.html", "report.md", "track.mp4", "keyframes.png", "avatar.bvh"):
+        assert (tmp_path / name).is_file(), name
+    md = (tmp_path / "report.md").read_text()
+    assert "| straight |" in md and "(0.0288)" in md
+    html = (tmp_path / "report.html").read_text()
+    assert "<table>" in html and 'src="keyframes.png"' in html

@@ -1,0 +1,166 @@
+"""`llt track INPUT --out DIR`: the whole tracker over a session or an RGB-D recording."""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+
+def register(subparsers) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser(
+        "track",
+        help="run the tracker (feet -> LLT -> trajectory -> leg IK) on a session or recording",
+        description=(
+            "Run the real-time tracker over INPUT: a session file (.npz with markers, from `llt simulate`, "
+            "`llt import-bvh` or `llt markers`) or an RGB-D recording (folder, .npz recording, RealSense "
+            ".bag), which first goes through the vision front end with a standing calibration. Writes "
+            "DIR/track.npz (trajectory, foot poses, joint angles), DIR/avatar.bvh, DIR/track.mp4 (camera "
+            "view with markers and fitted foot axes | third-person avatar | dashboard) and, where the "
+            "input has ground truth, DIR/evaluation.json and DIR/plots/."
+        ),
+    )
+    parser.add_argument("input", help="session .npz, or recording folder / .npz / .bag")
+    parser.add_argument("--out", required=True, type=pathlib.Path, help="output folder")
+    parser.add_argument(
+        "--checkpoint", default=None, help="model checkpoint directory (default: the shipped model)"
+    )
+    parser.add_argument(
+        "--stream",
+        default=None,
+        metavar="udp://HOST:PORT",
+        help="send every frame's avatar state as one JSON line over UDP (schema in the README)",
+    )
+    parser.add_argument(
+        "--realtime", action="store_true", help="with --stream: pace the frames by their timestamps"
+    )
+    parser.add_argument("--no-video", action="store_true", help="skip track.mp4")
+    parser.add_argument(
+        "--standing-seconds",
+        type=float,
+        default=1.0,
+        help="recordings: the first seconds (standing still) give the marker template (default 1)",
+    )
+    parser.add_argument(
+        "--template-from",
+        metavar="SESSION",
+        default=None,
+        help="recordings: take the marker template from this session instead of the standing calibration",
+    )
+    parser.add_argument(
+        "--calibrate-colours",
+        type=int,
+        default=0,
+        metavar="N",
+        help="recordings: learn HSV thresholds from N frames",
+    )
+    parser.set_defaults(func=run)
+    return parser
+
+
+def is_session_file(path: pathlib.Path) -> bool:
+    import numpy as np
+
+    if path.suffix != ".npz" or not path.is_file():
+        return False
+    with np.load(path, allow_pickle=False) as z:
+        return "markers" in z.files and "template" in z.files
+
+
+def run(args: argparse.Namespace) -> int:
+    import time
+
+    import numpy as np
+
+    import llt_jax as L
+    from training.session import load_session
+    from training.track import evaluation, has_truth, track_session, write_track
+
+    path = pathlib.Path(args.input)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such session or recording")
+    model = L.load_model(args.checkpoint)
+    colour_frames = None
+    if is_session_file(path):
+        session = load_session(path)
+        print(f"{path}: session of {len(session['timestamps'])} frames at {float(session['fps']):g} fps")
+    else:
+        from llt_jax._recording import open_recording
+        from training.commands.markers import session_from_recording
+
+        ns = argparse.Namespace(
+            recording=str(path),
+            standing_seconds=args.standing_seconds,
+            calibrate_colours=args.calibrate_colours,
+            template_from=args.template_from,
+        )
+        session, tracked, keep, _, _ = session_from_recording(ns)
+        print(f"{path}: {int(keep.sum())} usable frames tracked by the vision front end")
+        if not args.no_video:
+            source = open_recording(path)
+
+            def colour_frames_gen():
+                with source:
+                    for i, frame in enumerate(source):
+                        if keep[i]:
+                            yield frame.colour
+
+            colour_frames = colour_frames_gen()
+        if "T_waist_camera" not in session:
+            raise ValueError(f"{path}: the recording has no camera mount (T_waist_camera)")
+
+    on_frame = None
+    stream = None
+    if args.stream:
+        from training.stream import UdpStream, frame_message
+        from training.track import skeleton_of
+
+        stream = UdpStream(args.stream)
+        names = list(skeleton_of(session).joint_names)
+        start = [None]
+
+        def on_frame(i, out):
+            if args.realtime:
+                now = time.perf_counter()
+                if start[0] is None:
+                    start[0] = now - float(out.time)
+                wait = start[0] + float(out.time) - now
+                if wait > 0:
+                    time.sleep(wait)
+            stream.send(frame_message(i, out, names))
+
+    t0 = time.perf_counter()
+    tracker, result = track_session(session, model, on_frame)
+    elapsed = time.perf_counter() - t0
+    n = len(result["time"])
+    print(f"tracked {n} frames in {elapsed:.1f} s ({n / elapsed:.0f} frames/s, compilation included)")
+    if stream is not None:
+        print(f"sent {stream.sent} frames to {args.stream}")
+        stream.close()
+    written = write_track(
+        args.out,
+        session,
+        tracker,
+        result,
+        source=str(path),
+        colour_frames=colour_frames,
+        video=not args.no_video,
+    )
+    seen = np.mean(result["fit_kind"] > 0, axis=0)
+    print(f"feet seen (left, right): {seen[0]:.1%}, {seen[1]:.1%} of frames")
+    if has_truth(session):
+        report = evaluation(session, result)
+        tr = report["trajectory"]
+        for name, c in report["classes"].items():
+            if c["frames"]:
+                print(
+                    f"  {name:9s} speed MAE {c['speed_mae_mps']:.3f} m/s, angular MAE "
+                    f"{c['angular_mae_radps']:.3f} rad/s ({c['frames']} frames)"
+                )
+        print(
+            f"  trajectory: ATE {tr['ate_m']:.2f} m, RTE(10 s) {tr['rte_10s_m']:.2f} m, "
+            f"drift {tr['drift_pct']:.1f} % of {tr['distance_m']:.1f} m"
+        )
+    for key, p in written.items():
+        if not key.startswith("plot"):
+            print(f"wrote {p}")
+    return 0

@@ -1,0 +1,212 @@
+"""Running the tracker over a session and writing what `llt track` and `llt demo` produce.
+
+`track_session` runs `llt_jax`'s tracker over a session's markers (the batch version, or frame by frame
+with a callback for live output); `write_track` writes the estimated trajectory and joint angles
+(`track.npz`), the avatar (`avatar.bvh`), the evaluation against ground truth where the session has it
+(`evaluation.json`, plots) and the video (`track.mp4`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+from collections.abc import Callable, Iterable, Mapping
+from typing import Any
+
+import jax
+import numpy as np
+
+import kinematics as kin
+import llt_jax as L
+
+
+def skeleton_of(session: Mapping[str, np.ndarray]) -> kin.Skeleton:
+    """The subject's leg chain from the session's `subject` dimensions (the template body without them)."""
+    subject = json.loads(str(session.get("subject", "{}")) or "{}")
+    return kin.skeleton_from_subject(subject) if subject else kin.template_skeleton()
+
+
+def tracker_for(session: Mapping[str, np.ndarray], model) -> L.Tracker:
+    return L.make_tracker(
+        session["template"],
+        session["T_waist_camera"],
+        fps=float(session["fps"]),
+        skeleton=skeleton_of(session),
+        model=model,
+    )
+
+
+def track_session(
+    session: Mapping[str, np.ndarray],
+    model,
+    on_frame: Callable[[int, Any], None] | None = None,
+) -> tuple[L.Tracker, dict[str, np.ndarray]]:
+    """The tracker over every frame: (tracker, per-frame outputs as numpy arrays with a time axis).
+
+    Without `on_frame` the batch version runs; with it, the streaming step runs frame by frame and
+    `on_frame(i, TrackerFrame)` is called after each (live output). Both give the same trajectory."""
+    tracker = tracker_for(session, model)
+    args = (session["markers"], session["marker_visible"], session["floor_normal_camera"])
+    if on_frame is None:
+        out = L.track_batch(tracker, *args, session["timestamps"])
+        return tracker, {k: np.asarray(v) for k, v in out._asdict().items()}
+    stream = L.StreamingTracker(tracker)
+    rows = []
+    for i, t in enumerate(np.asarray(session["timestamps"], np.float64)):
+        out = jax.device_get(stream.push_markers(*(a[i] for a in args), t))
+        on_frame(i, out)
+        rows.append(out)
+    return tracker, {k: np.stack([np.asarray(getattr(r, k)) for r in rows]) for k in L.TrackerFrame._fields}
+
+
+def has_truth(session: Mapping[str, np.ndarray]) -> bool:
+    return "labels" in session and "label_valid" in session and bool(np.any(session["label_valid"]))
+
+
+def evaluation(session: Mapping[str, np.ndarray], result: Mapping[str, np.ndarray]) -> dict[str, Any]:
+    """DESIGN.md's figures of the tracker's estimates against the session's labels."""
+    from training.evaluate import PAPER, session_dt
+
+    dt = session_dt(dict(session))
+    pred = result["labels"]
+    return {
+        "classes": L.class_metrics(pred, session["labels"], session["label_valid"], session["segment"], dt),
+        "trajectory": L.trajectory_metrics(pred, session["labels"], dt),
+        "label_heading": str(session.get("label_heading", "raw")),
+        "frames": int(len(pred)),
+        "paper": PAPER,
+    }
+
+
+def _atomic_savez(path: pathlib.Path, arrays: Mapping[str, Any]) -> None:
+    tmp = path.with_name(f".{path.stem}.tmp.npz")
+    with open(tmp, "wb") as f:
+        np.savez_compressed(f, **arrays)
+    os.replace(tmp, path)
+
+
+def _finite(x):
+    if isinstance(x, float):
+        return x if np.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_finite(v) for v in x]
+    return x
+
+
+def write_json(path: pathlib.Path, value: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(_finite(value), indent=1, allow_nan=False) + "\n")
+    os.replace(tmp, path)
+
+
+def write_track(
+    out_dir: str | os.PathLike,
+    session: Mapping[str, np.ndarray],
+    tracker: L.Tracker,
+    result: Mapping[str, np.ndarray],
+    *,
+    source: str,
+    colour_frames: Iterable[np.ndarray | None] | None = None,
+    video: bool = True,
+    progress: bool = True,
+) -> dict[str, pathlib.Path]:
+    """Write track.npz, avatar.bvh, evaluation.json and plots (with ground truth) and track.mp4."""
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written: dict[str, pathlib.Path] = {}
+    fps = float(session["fps"])
+    skeleton = tracker.skeleton
+    arrays = dict(result)
+    arrays.update(
+        timestamps=np.asarray(session["timestamps"], np.float64),
+        fps=np.float32(fps),
+        joint_names=np.asarray(skeleton.joint_names),
+        T_waist_camera=np.asarray(session["T_waist_camera"], np.float32),
+        source=np.asarray(json.dumps({"generator": "llt track", "input": source})),
+    )
+    _atomic_savez(out / "track.npz", arrays)
+    written["track"] = out / "track.npz"
+    written["bvh"] = kin.export_avatar_bvh(
+        out / "avatar.bvh", skeleton, result["q"], result["T_world_waist"], fps
+    )
+    if has_truth(session):
+        from training.evaluate import plot_report
+
+        report = evaluation(session, result)
+        write_json(out / "evaluation.json", report)
+        written["evaluation"] = out / "evaluation.json"
+        s = dict(session)
+        for i, p in enumerate(plot_report([s], [result["labels"]], [source], out / "plots")):
+            written[f"plot{i}"] = p
+    if video:
+        written["video"] = write_video(out / "track.mp4", session, skeleton, result, colour_frames, progress)
+    return written
+
+
+def write_video(
+    path: pathlib.Path,
+    session: Mapping[str, np.ndarray],
+    skeleton: kin.Skeleton,
+    result: Mapping[str, np.ndarray],
+    colour_frames: Iterable[np.ndarray | None] | None = None,
+    progress: bool = True,
+    stride: int = 1,
+) -> pathlib.Path:
+    """track.mp4: camera view with markers and foot axes | third-person avatar | dashboard."""
+    from tqdm.auto import tqdm
+
+    from training import video as V
+
+    n = len(result["time"])
+    fps = float(session["fps"])
+    points, segments = kin.avatar_world_points(skeleton, result["q"], result["T_world_waist"])
+    trail = result["T_world_waist"][:, :3, 3]
+    truth = None
+    if has_truth(session):
+        # the true path expressed in the tracker's world (both start at the origin facing +x)
+        Tw = np.asarray(session["T_world_waist"], np.float64)
+        yaw0 = np.arctan2(Tw[0, 1, 0], Tw[0, 0, 0])
+        c, s = np.cos(yaw0), np.sin(yaw0)
+        true_path = (Tw[:, :2, 3] - Tw[0, :2, 3]) @ np.array([[c, -s], [s, c]])  # rows times R(-yaw0)
+        truth = true_path, np.asarray(session["labels"], np.float64)
+    T_camera_waist = np.linalg.inv(np.asarray(session["T_waist_camera"], np.float64))
+    T_camera_foot = T_camera_waist @ result["Ts_waist_foot"]
+    frames = iter(colour_frames) if colour_frames is not None else None
+    with V.VideoWriter(path, fps / stride) as writer:
+        for i in tqdm(range(n), desc=f"video {path.name}", unit="frame", disable=not progress):
+            colour = next(frames, None) if frames is not None else None
+            if i % stride:
+                continue
+            cam = V.camera_panel(
+                colour,
+                session["intrinsics"],
+                session["image_size"],
+                session["markers"][i],
+                result["marker_visible"][i],
+                T_camera_foot[i],
+                result["fit_kind"][i],
+            )
+            T = result["T_world_waist"][i]
+            stick = V.stick_panel(
+                points[i],
+                segments,
+                trail[: i + 1],
+                None if truth is None else truth[0][: i + 1],
+                heading=float(np.arctan2(T[1, 0], T[0, 0])),
+            )
+            true_vel = None
+            if truth is not None:
+                lab = truth[1][i]
+                true_vel = (float(lab[0]), float(lab[1]), float(lab[2] * fps))
+            dash = V.dashboard_panel(
+                result["labels"][i],
+                float(result["angular_speed"][i]),
+                float(result["time"][i]),
+                true_vel,
+                tuple(bool(k > 0) for k in result["fit_kind"][i]),
+            )
+            writer.add(V.compose(cam, stick, dash))
+    return path
