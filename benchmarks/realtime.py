@@ -1,0 +1,160 @@
+"""Real time: the tracker's per-frame step at batch 1 (with and without the vision front end), the batch
+version over a one-hour session, and memory.
+
+    .venv/bin/python benchmarks/realtime.py [--minutes 60] [--vision-steps 3000]
+
+- Without vision: an hour of simulated markers (25 fps, 90,000 frames) streamed through
+  `llt_jax.StreamingTracker.push_markers` one frame at a time (the jitted step + host transfer of the
+  output), each frame timed. Flatness: median latency of the first and the last tenth of the hour.
+- With vision: 640x480 RGB-D frames rendered from a demo walk (`training.render`), looped with increasing
+  timestamps, each timed through `vision.track_frame` (OpenCV) plus the step.
+- Batch: `llt_jax.track_batch` over the whole hour (fits and LLT vectorised, the feet and IK in one scan),
+  timed warm (the second call).
+- Peak memory: the process's maximum resident set (ru_maxrss).
+
+Targets (issue 8): per-frame compute <= 5 ms including vision and <= 1 ms without it; latency flat over the
+hour. The last line is the JSON the issue asks for.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import sys
+import time
+
+# benchmarks/kinematics.py would shadow the kinematics package: keep this folder off the path.
+sys.path = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirname(os.path.abspath(__file__))]
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+import llt_jax as L  # noqa: E402
+from llt_jax import vision  # noqa: E402
+from llt_jax._recording import ArraySource  # noqa: E402
+from training.simulator import simulate_session  # noqa: E402
+from training.track import tracker_for  # noqa: E402
+
+
+def stream_latency(tracker, session, steps: int | None = None) -> np.ndarray:
+    stream = L.StreamingTracker(tracker)
+    m, v, n, t = (session[k] for k in ("markers", "marker_visible", "floor_normal_camera", "timestamps"))
+    total = len(t) if steps is None else min(steps, len(t))
+    out = np.empty(total)
+    for i in range(total):
+        a = time.perf_counter()
+        jax.block_until_ready(stream.push_markers(m[i], v[i], n[i], t[i]))
+        out[i] = time.perf_counter() - a
+    return 1e3 * out
+
+
+def vision_latency(tracker, frames: dict, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    src = ArraySource(
+        frames["colour"],
+        frames["depth"],
+        frames["timestamps"],
+        frames["intrinsics"],
+        floor_normal_camera=frames["floor_normal_camera"],
+    )
+    loop = list(src)
+    stream = L.StreamingTracker(tracker)
+    period = loop[-1].timestamp - loop[0].timestamp + 0.04
+    vis_ms, step_ms = np.empty(steps), np.empty(steps)
+    template = np.asarray(tracker.template)
+    for i in range(steps):
+        frame = loop[i % len(loop)]
+        ts = frame.timestamp + period * (i // len(loop))
+        a = time.perf_counter()
+        det, stream.vision_state = vision.track_frame(
+            frame, stream.vision_state, stream.vision_config, template
+        )
+        b = time.perf_counter()
+        jax.block_until_ready(
+            stream.push_markers(det.markers, det.marker_visible, frame.floor_normal_camera, ts)
+        )
+        c = time.perf_counter()
+        vis_ms[i], step_ms[i] = 1e3 * (b - a), 1e3 * (c - b)
+    return vis_ms, step_ms
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--minutes", type=float, default=60.0, help="length of the streamed session")
+    parser.add_argument(
+        "--vision-steps", type=int, default=3000, help="frames timed with the vision front end"
+    )
+    parser.add_argument("--render-frames", type=int, default=100, help="rendered frames looped for vision")
+    args = parser.parse_args()
+
+    model = L.load_model()
+    t0 = time.perf_counter()
+    session = simulate_session(0, args.minutes)
+    n = len(session["timestamps"])
+    print(f"simulated {args.minutes:g} min ({n} frames) in {time.perf_counter() - t0:.1f} s")
+    tracker = tracker_for(session, model)
+
+    # without vision, the whole hour, frame by frame
+    stream_latency(tracker, session, 20)  # compile
+    ms = stream_latency(tracker, session)
+    tenth = max(1, n // 10)
+    first, last = float(np.median(ms[:tenth])), float(np.median(ms[-tenth:]))
+    print(
+        f"step without vision: median {np.median(ms):.3f} ms, p99 {np.percentile(ms, 99):.3f} ms, max "
+        f"{ms.max():.1f} ms over {n} frames; first tenth {first:.3f} ms, last tenth {last:.3f} ms"
+    )
+    rss_stream = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+    # with vision: rendered frames, looped
+    from training.render import RenderConfig, demo_session, render_session
+
+    demo = demo_session(n_frames=args.render_frames, fps=25.0)
+    frames = render_session(demo, RenderConfig(seed=0))
+    vtracker = L.make_tracker(demo["template"], demo["T_waist_camera"], fps=25.0, model=model)
+    vision_latency(vtracker, frames, 20)  # compile, warm OpenCV
+    vis_ms, step_ms = vision_latency(vtracker, frames, args.vision_steps)
+    total = vis_ms + step_ms
+    print(
+        f"step with vision: median {np.median(total):.3f} ms (vision {np.median(vis_ms):.3f} ms + step "
+        f"{np.median(step_ms):.3f} ms), p99 {np.percentile(total, 99):.3f} ms over {args.vision_steps} frames"
+    )
+
+    # the batch version over the hour
+    args_batch = (
+        session["markers"],
+        session["marker_visible"],
+        session["floor_normal_camera"],
+        session["timestamps"],
+    )
+    t0 = time.perf_counter()
+    jax.block_until_ready(L.track_batch(tracker, *args_batch))
+    cold = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    jax.block_until_ready(L.track_batch(tracker, *args_batch))
+    warm = time.perf_counter() - t0
+    print(
+        f"batch over {args.minutes:g} min: {warm:.1f} s warm ({n / warm:,.0f} frames/s), {cold:.1f} s with compilation"
+    )
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"peak resident memory: {rss_stream:.0f} MB after streaming, {peak:.0f} MB overall")
+    figures = {
+        "step_ms_p50": float(np.median(total)),
+        "step_ms_p99": float(np.percentile(total, 99)),
+        "step_ms_p50_no_vision": float(np.median(ms)),
+        "step_ms_p99_no_vision": float(np.percentile(ms, 99)),
+        "vision_ms_p50": float(np.median(vis_ms)),
+        "first_tenth_ms_p50": first,
+        "last_tenth_ms_p50": last,
+        "hour_seconds_batch": warm * 60.0 / args.minutes,
+        "peak_rss_mb": peak,
+        "frames": n,
+    }
+    print(json.dumps(figures))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
