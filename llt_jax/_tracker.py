@@ -180,10 +180,13 @@ class TrackerFrame(NamedTuple):
     """Shape: (2, 3) bool."""
 
 
-def init_state(tracker: Tracker, time: ArrayLike = 0.0) -> TrackerState:
-    """The state before the first frame: an empty (invisible) window, the trunk at the origin facing +x."""
+def init_state(tracker: Tracker, time: ArrayLike = 0.0, device: jax.Device | None = None) -> TrackerState:
+    """The state before the first frame: an empty (invisible) window, the trunk at the origin facing +x.
+
+    The arrays are committed to `device` (default: the first device), as the step's outputs are, so that
+    the second frame does not compile the step again."""
     n = tracker.window
-    return TrackerState(
+    state = TrackerState(
         features=jnp.zeros((n, 2, N_FEATURES), jnp.float32),
         visible=jnp.zeros((n, 2), bool),
         position=jnp.zeros(2, jnp.float32),
@@ -194,6 +197,7 @@ def init_state(tracker: Tracker, time: ArrayLike = 0.0) -> TrackerState:
         extrapolation=kin.init_extrapolation(tracker.history),
         q=jnp.asarray(tracker.skeleton.q_neutral, jnp.float32),
     )
+    return jax.device_put(state, jax.devices()[0] if device is None else device)
 
 
 def _check_frame(markers, marker_visible, floor_normal_camera):

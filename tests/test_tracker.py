@@ -11,7 +11,6 @@ import pytest
 
 import kinematics as kin
 import llt_jax as L
-from llt_jax import _tracker
 from training.simulator import simulate_session
 
 
@@ -49,10 +48,20 @@ def _stream(tracker, markers, visible, normals, times):
 def test_stream_equals_batch_and_compiles_once(session, tracker):
     args = (session["markers"], session["marker_visible"], session["floor_normal_camera"])
     times = session["timestamps"] - session["timestamps"][0]
-    _stream(tracker, *(a[:3] for a in args), times[:3])  # compile
-    before = _tracker._step_jit._cache_size()
-    state, stream = _stream(tracker, *args, times)
-    assert _tracker._step_jit._cache_size() == before, "tracker_step recompiled between frames"
+    compiles = []
+
+    def count(event, duration, **kwargs):
+        if "backend_compile" in event:
+            compiles.append(event)
+
+    jax.monitoring.register_event_duration_secs_listener(count)
+    try:
+        _stream(tracker, *(a[:3] for a in args), times[:3])
+        first = len(compiles)
+        state, stream = _stream(tracker, *args, times)
+        assert first >= 1 and len(compiles) == first, "tracker_step compiled again after its first frame"
+    finally:
+        jax.monitoring.unregister_event_duration_listener(count)
     batch = L.track_batch(tracker, *args, session["timestamps"])
     np.testing.assert_allclose(stream.labels, batch.labels, atol=2e-5)
     np.testing.assert_allclose(stream.T_world_waist, batch.T_world_waist, atol=1e-4)
@@ -188,3 +197,40 @@ def test_streaming_tracker_wrapper_and_errors(session, tracker):
             session["floor_normal_camera"][:10],
             times,
         )
+
+
+_COMPILE_COUNT = """
+import jax, numpy as np
+import llt_jax as L
+from training.simulator import simulate_session
+compiles = []
+jax.monitoring.register_event_duration_secs_listener(
+    lambda e, d, **k: compiles.append(e) if "backend_compile" in e else None
+)
+s = simulate_session(21, 0.02)
+tracker = L.make_tracker(s["template"], s["T_waist_camera"], fps=25.0)
+state = L.init_state(tracker)
+counts = []
+for i in range(4):
+    n = len(compiles)
+    state, out = L.tracker_step(
+        tracker, state, s["markers"][i], s["marker_visible"][i], s["floor_normal_camera"][i], np.float32(0.04 * i)
+    )
+    counts.append(len(compiles) - n)
+print("COMPILES", counts)
+"""
+
+
+def test_the_step_compiles_once_in_a_plain_process():
+    # Outside this suite's settings (x64, two host devices) an uncommitted initial state made the second
+    # frame compile the step again (~10 s): init_state commits its arrays like the step's outputs.
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_ENABLE_X64")}
+    done = subprocess.run(
+        [sys.executable, "-c", _COMPILE_COUNT], capture_output=True, text=True, env=env, timeout=600
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "COMPILES [1, 0, 0, 0]" in done.stdout, done.stdout
