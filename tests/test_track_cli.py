@@ -176,3 +176,14 @@ def test_quick_demo_writes_the_report(tmp_path, capsys):
     assert "| straight |" in md and "(0.0288)" in md
     html = (tmp_path / "report.html").read_text()
     assert "<table>" in html and 'src="keyframes.png"' in html
+
+
+def test_mount_option_is_checked():
+    from training.camera import mount_transform
+    from training.commands.track import _mount
+
+    np.testing.assert_allclose(_mount("80,0.15"), mount_transform(80.0, 0.15), atol=1e-6)
+    with pytest.raises(ValueError, match="PITCH_DEG,FORWARD_M"):
+        _mount("85")
+    with pytest.raises(ValueError, match="0-90 degrees"):
+        _mount("120,0.1")

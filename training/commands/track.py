@@ -53,8 +53,29 @@ def register(subparsers) -> argparse.ArgumentParser:
         metavar="N",
         help="recordings: learn HSV thresholds from N frames",
     )
+    parser.add_argument(
+        "--mount",
+        default=None,
+        metavar="PITCH_DEG,FORWARD_M",
+        help="recordings without a known mount: the camera's downward pitch (degrees) and its distance in front "
+        "of the hip joints (metres), e.g. 85,0.18 (the default for real recordings)",
+    )
     parser.set_defaults(func=run)
     return parser
+
+
+def _mount(text: str):
+    import numpy as np
+
+    from training.camera import mount_transform
+
+    try:
+        pitch, forward = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"--mount: expected PITCH_DEG,FORWARD_M such as 85,0.18, got {text!r}") from None
+    if not (0.0 <= pitch <= 90.0 and -0.5 <= forward <= 0.5):
+        raise ValueError(f"--mount: pitch must be 0-90 degrees and forward within 0.5 m, got {text!r}")
+    return mount_transform(pitch, forward).astype(np.float32)
 
 
 def is_session_file(path: pathlib.Path) -> bool:
@@ -67,6 +88,7 @@ def is_session_file(path: pathlib.Path) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
+    import json
     import time
 
     import numpy as np
@@ -105,8 +127,12 @@ def run(args: argparse.Namespace) -> int:
                             yield frame.colour
 
             colour_frames = colour_frames_gen()
-        if "T_waist_camera" not in session:
-            raise ValueError(f"{path}: the recording has no camera mount (T_waist_camera)")
+        known_mount = json.loads(str(session["source"])).get("ground_truth", False)
+        if args.mount is not None or not known_mount:
+            session["T_waist_camera"] = _mount(args.mount or "85,0.18")
+            print(
+                f"camera mount: {args.mount or '85,0.18'} (pitch down in degrees, metres in front of the hips)"
+            )
 
     on_frame = None
     stream = None
