@@ -45,7 +45,7 @@ def stream_latency(tracker, session, steps: int | None = None) -> np.ndarray:
     out = np.empty(total)
     for i in range(total):
         a = time.perf_counter()
-        jax.block_until_ready(stream.push_markers(m[i], v[i], n[i], t[i]))
+        jax.device_get(stream.push_markers(m[i], v[i], n[i], t[i]))
         out[i] = time.perf_counter() - a
     return 1e3 * out
 
@@ -71,9 +71,7 @@ def vision_latency(tracker, frames: dict, steps: int) -> tuple[np.ndarray, np.nd
             frame, stream.vision_state, stream.vision_config, template
         )
         b = time.perf_counter()
-        jax.block_until_ready(
-            stream.push_markers(det.markers, det.marker_visible, frame.floor_normal_camera, ts)
-        )
+        jax.device_get(stream.push_markers(det.markers, det.marker_visible, frame.floor_normal_camera, ts))
         c = time.perf_counter()
         vis_ms[i], step_ms[i] = 1e3 * (b - a), 1e3 * (c - b)
     return vis_ms, step_ms

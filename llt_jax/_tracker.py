@@ -407,7 +407,7 @@ class StreamingTracker:
 
         stream = StreamingTracker(make_tracker(template, T_waist_camera, fps=30))
         for frame in source:                 # llt_jax.FrameSource
-            out = stream.push_frame(frame)   # TrackerFrame of numpy arrays
+            out = stream.push_frame(frame)   # TrackerFrame (JAX arrays), None for a late frame
     """
 
     def __init__(self, tracker: Tracker, vision_config: Any = None):
@@ -419,25 +419,31 @@ class StreamingTracker:
         # passing them as arguments (measured A/B here; XLA folds the parameter layouts).
         self._step = jax.jit(functools.partial(_step, tracker))
         self.origin: float | None = None
+        self.last_time: float | None = None  # seconds since `origin`, float64 on the host
+        self.dropped = 0
         self.vision_config = vision.TrackerConfig() if vision_config is None else vision_config
         self.vision_state = vision.TrackerState.initial()
         self.last_detection = None
 
-    def push_markers(self, markers, marker_visible, floor_normal_camera, timestamp: float) -> TrackerFrame:
-        """One frame of markers (2, 3, 3), visibility (2, 3), floor normal (3,) and its timestamp."""
+    def push_markers(
+        self, markers, marker_visible, floor_normal_camera, timestamp: float
+    ) -> TrackerFrame | None:
+        """One frame of markers (2, 3, 3), visibility (2, 3), floor normal (3,) and its timestamp.
+
+        Returns the frame's `TrackerFrame` (JAX arrays), or None for a frame whose timestamp is earlier
+        than the last one's (it is dropped and counted in `dropped`; an equal timestamp is a zero step)."""
         timestamp = float(timestamp)
         if self.origin is None:
             self.origin = timestamp
         t = timestamp - self.origin
-        if t < float(self.state.time) and int(self.state.frames) > 0:
-            raise ValueError(
-                f"timestamp {timestamp} s is earlier than the previous frame's "
-                f"({float(self.state.time) + self.origin} s)"
-            )
+        if self.last_time is not None and t < self.last_time:
+            self.dropped += 1
+            return None
+        self.last_time = t
         self.state, out = self._step(self.state, markers, marker_visible, floor_normal_camera, np.float32(t))
         return out
 
-    def push_frame(self, frame) -> TrackerFrame:
+    def push_frame(self, frame) -> TrackerFrame | None:
         """One RGB-D `Frame`: the vision front end (markers), then `push_markers`. An unusable frame
         counts as a frame with no markers seen (the trunk coasts, the feet are extrapolated)."""
         from . import vision

@@ -157,6 +157,13 @@ def test_bad_inputs_are_named(tmp_path, session_file, capsys):
     assert "missing.npz" in capsys.readouterr().err
     assert main(["track", str(session_file), "--out", str(tmp_path / "o"), "--stream", "tcp://x:1"]) == 2
     assert "udp://HOST:PORT" in capsys.readouterr().err
+    assert (
+        main(["track", str(session_file), "--out", str(tmp_path / "o"), "--template-from", str(session_file)])
+        == 2
+    )
+    assert "apply to recordings only" in capsys.readouterr().err
+    assert main(["track", str(session_file), "--out", str(tmp_path / "o"), "--realtime"]) == 2
+    assert "--stream" in capsys.readouterr().err
     with pytest.raises(ValueError, match="udp://HOST:PORT"):
         parse_stream_url("udp://127.0.0.1")
     assert parse_stream_url("udp://localhost:9870") == ("localhost", 9870)

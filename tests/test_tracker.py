@@ -123,9 +123,18 @@ def test_starts_with_no_feet_and_loses_them_for_seconds(session, tracker):
     )
     # after seconds out of view a foot has settled into the neutral stance (horizon 0.3 s, decay 0.4 s)
     np.testing.assert_allclose(out.Ts_waist_foot[299, :, :3, 3], tracker.Ts_neutral[:, :3, 3], atol=0.01)
-    # and is tracked again at once when it reappears
-    seen = np.asarray(out.fit_kind)[300:] > 0
-    assert seen.any()
+    # and is tracked again at once when it reappears: the IK target is the fitted pose, not the extrapolation
+    kind = np.asarray(out.fit_kind)
+    for f in range(2):
+        i = 300 + int(np.flatnonzero(kind[300:, f] > 0)[0])
+        fit = L.fit_feet(markers[i], visible[i], session["template"], session["floor_normal_camera"][i])
+        T_camera_foot = L.make_transform(fit.R_camera_foot[f], fit.t_camera_foot[f])
+        np.testing.assert_allclose(
+            out.Ts_waist_foot[i, f],
+            np.asarray(session["T_waist_camera"]) @ np.asarray(T_camera_foot),
+            atol=1e-4,
+        )
+        assert np.linalg.norm(out.Ts_waist_foot[i, f, :3, 3] - tracker.Ts_neutral[f, :3, 3]) > 0.02
 
 
 def _constant_model(labels):
@@ -171,10 +180,12 @@ def test_streaming_tracker_wrapper_and_errors(session, tracker):
         for i in range(5)
     ]
     np.testing.assert_allclose([float(o.time) for o in outs], 0.04 * np.arange(5), atol=1e-6)
-    with pytest.raises(ValueError, match="earlier than the previous frame"):
-        stream.push_markers(
-            session["markers"][5], session["marker_visible"][5], session["floor_normal_camera"][5], epoch
-        )
+    # a late frame (timestamp going backwards) is dropped, not an error in the middle of a live run
+    args5 = (session["markers"][5], session["marker_visible"][5], session["floor_normal_camera"][5])
+    assert stream.push_markers(*args5, epoch) is None and stream.dropped == 1
+    same = stream.push_markers(*args5, epoch + 0.16)  # an equal timestamp: a zero time step
+    np.testing.assert_allclose(same.T_world_waist[:2, 3], outs[-1].T_world_waist[:2, 3], atol=1e-6)
+
     with pytest.raises(ValueError, match="template must be"):
         L.make_tracker(np.zeros((3, 3)), np.eye(4), fps=25.0, model=_constant_model([0, 0, 0]))
     with pytest.raises(ValueError, match="fps"):

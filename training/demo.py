@@ -42,7 +42,9 @@ def _render_part(session: dict, seed: int) -> dict[str, np.ndarray]:
 def render_parallel(
     session: Mapping[str, np.ndarray], seed: int = 0, workers: int = 2
 ) -> dict[str, np.ndarray]:
-    """Render the session's frames in `workers` processes (contiguous parts; same scene, own noise)."""
+    """Render the session's frames in `workers` processes, contiguous parts with the same seed: the same
+    floor, shoes and clothes in every part; the noise sequence and the lighting schedule restart where a
+    part begins (a demo, not training data)."""
     from training.render import session_window
 
     t = np.asarray(session["timestamps"], np.float64)
@@ -179,6 +181,7 @@ def run_demo(
         "timings_s": timings,
         "feet_seen": [float(v) for v in np.mean(result["fit_kind"] > 0, axis=0)],
         "frames": n,
+        "seconds": n / fps,
         "seed": seed,
         "plan": ", ".join(f"{name} {sec:g} s" for name, sec, _, _ in (QUICK_PLAN if quick else DEMO_PLAN)),
     }
@@ -251,7 +254,7 @@ def _write_report(out_dir: pathlib.Path, figures: dict[str, Any], files: dict[st
     lines = [
         "# llt-jax demo report",
         "",
-        f"A simulated {figures['frames'] / 25:.1f} s walk (seed {figures['seed']}: {figures['plan']}) rendered as the waist camera's 640x480 RGB-D frames, tracked by the OpenCV front "
+        f"A simulated {figures['seconds']:.1f} s walk (seed {figures['seed']}: {figures['plan']}) rendered as the waist camera's 640x480 RGB-D frames, tracked by the OpenCV front "
         "end, then fitted feet -> the shipped Lower Limb Transformer -> integrated trunk path -> leg IK. "
         f"Labels: {ev['label_heading']} heading. Marker template: {figures['template']}.",
         "",

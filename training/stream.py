@@ -54,6 +54,17 @@ def _quaternion_wxyz(R: np.ndarray) -> list[float]:
     return [float(v) for v in (q if q[0] >= 0 else -q)]
 
 
+def _finite(x):
+    """JSON has no NaN or infinity (Unity's parsers reject them): non-finite numbers become null."""
+    if isinstance(x, float):
+        return x if np.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_finite(v) for v in x]
+    return x
+
+
 def frame_message(frame: int, out, joint_names: Sequence[str]) -> dict:
     """The JSON-ready message of one frame of a `llt_jax.TrackerFrame` (numpy or JAX arrays, no time axis)."""
     T = np.asarray(out.T_world_waist, np.float64)
@@ -96,16 +107,20 @@ class UdpStream:
         self.address = info[4]
         self.sock = socket.socket(info[0], socket.SOCK_DGRAM)
         self.sent = 0
+        self.failed = 0
 
-    def send(self, message: dict) -> None:
-        data = (json.dumps(message, separators=(",", ":")) + "\n").encode()
+    def send(self, message: dict) -> bool:
+        """Send one message; False (and `failed` counted) when the network refused it."""
+        data = (json.dumps(_finite(message), separators=(",", ":"), allow_nan=False) + "\n").encode()
         if len(data) > MAX_DATAGRAM:
             raise ValueError(f"stream message of {len(data)} bytes does not fit one UDP datagram")
         try:
             self.sock.sendto(data, self.address)
-        except OSError:
-            pass  # nobody listening (ICMP port unreachable) must not stop the tracker
+        except OSError:  # e.g. nobody listening (ICMP port unreachable): must not stop the tracker
+            self.failed += 1
+            return False
         self.sent += 1
+        return True
 
     def close(self) -> None:
         self.sock.close()

@@ -53,10 +53,17 @@ def track_session(
         return tracker, {k: np.asarray(v) for k, v in out._asdict().items()}
     stream = L.StreamingTracker(tracker)
     rows = []
-    for i, t in enumerate(np.asarray(session["timestamps"], np.float64)):
-        out = jax.device_get(stream.push_markers(*(a[i] for a in args), t))
-        on_frame(i, out)
-        rows.append(out)
+    try:
+        for i, t in enumerate(np.asarray(session["timestamps"], np.float64)):
+            out = stream.push_markers(*(a[i] for a in args), t)
+            if out is None:
+                continue  # a timestamp earlier than the last: the frame is dropped
+            out = jax.device_get(out)
+            on_frame(i, out)
+            rows.append(out)
+    except KeyboardInterrupt:  # a live run stopped by the user: keep what was tracked
+        if not rows:
+            raise
     return tracker, {k: np.stack([np.asarray(getattr(r, k)) for r in rows]) for k in L.TrackerFrame._fields}
 
 
@@ -64,12 +71,22 @@ def has_truth(session: Mapping[str, np.ndarray]) -> bool:
     return "labels" in session and "label_valid" in session and bool(np.any(session["label_valid"]))
 
 
+def scored_predictions(session: Mapping[str, np.ndarray], result: Mapping[str, np.ndarray]) -> np.ndarray:
+    """(T, 3) labels as the tracker integrated them: its turn is omega * dt (theta scaled by the real time
+    step), which equals the model's theta wherever no frame was dropped."""
+    from training.evaluate import session_dt
+
+    pred = np.array(result["labels"], np.float64)
+    pred[:, 2] = np.asarray(result["angular_speed"], np.float64) * session_dt(dict(session))
+    return pred
+
+
 def evaluation(session: Mapping[str, np.ndarray], result: Mapping[str, np.ndarray]) -> dict[str, Any]:
     """DESIGN.md's figures of the tracker's estimates against the session's labels."""
     from training.evaluate import PAPER, session_dt
 
     dt = session_dt(dict(session))
-    pred = result["labels"]
+    pred = scored_predictions(session, result)
     return {
         "classes": L.class_metrics(pred, session["labels"], session["label_valid"], session["segment"], dt),
         "trajectory": L.trajectory_metrics(pred, session["labels"], dt),
@@ -139,7 +156,10 @@ def write_track(
         write_json(out / "evaluation.json", report)
         written["evaluation"] = out / "evaluation.json"
         s = dict(session)
-        for i, p in enumerate(plot_report([s], [result["labels"]], [source], out / "plots")):
+        plots = plot_report(
+            [s], [scored_predictions(session, result)], [pathlib.Path(source).stem], out / "plots"
+        )
+        for i, p in enumerate(plots):
             written[f"plot{i}"] = p
     if video:
         written["video"] = write_video(out / "track.mp4", session, skeleton, result, colour_frames, progress)

@@ -97,6 +97,7 @@ def session_from_recording(args: argparse.Namespace):
 
     from llt_jax import vision
     from llt_jax._recording import open_recording
+    from training.camera import mount_transform
     from training.session import load_session
 
     config = vision.TrackerConfig()
@@ -193,7 +194,8 @@ def session_from_recording(args: argparse.Namespace):
         source_info = json.loads(str(truth.get("source", "{}")))
     else:  # a real recording: no ground truth, so no labels (label_valid all False)
         session.update(
-            T_waist_camera=np.eye(4, dtype=np.float32),
+            # unknown: the default rig's mount (`llt track --mount` replaces it)
+            T_waist_camera=mount_transform().astype(np.float32),
             T_world_waist=np.tile(np.eye(4, dtype=np.float32), (n, 1, 1)),
             T_world_foot=np.tile(np.eye(4, dtype=np.float32), (n, 2, 1, 1)),
             labels=np.zeros((n, 3), np.float32),

@@ -57,11 +57,15 @@ def register(subparsers) -> argparse.ArgumentParser:
         "--mount",
         default=None,
         metavar="PITCH_DEG,FORWARD_M",
-        help="recordings without a known mount: the camera's downward pitch (degrees) and its distance in front "
-        "of the hip joints (metres), e.g. 85,0.18 (the default for real recordings)",
+        help="the camera's downward pitch (degrees) and its distance in front of the hip joints (metres), e.g. "
+        "85,0.18 (the default where the input does not know its mount: real recordings and their sessions)",
     )
     parser.set_defaults(func=run)
     return parser
+
+
+DEFAULT_MOUNT = "85,0.18"  # training.camera.CameraRig.default()
+MODEL_FPS = 25.0  # the simulator's and the BVH importer's rate, which the shipped model was trained at
 
 
 def _mount(text: str):
@@ -78,6 +82,9 @@ def _mount(text: str):
     return mount_transform(pitch, forward).astype(np.float32)
 
 
+_STATIC = frozenset({"template", "intrinsics", "image_size", "depth_range", "T_waist_camera"})
+
+
 def is_session_file(path: pathlib.Path) -> bool:
     import numpy as np
 
@@ -89,6 +96,7 @@ def is_session_file(path: pathlib.Path) -> bool:
 
 def run(args: argparse.Namespace) -> int:
     import json
+    import sys
     import time
 
     import numpy as np
@@ -102,7 +110,22 @@ def run(args: argparse.Namespace) -> int:
         raise FileNotFoundError(f"{path}: no such session or recording")
     model = L.load_model(args.checkpoint)
     colour_frames = None
+    recording_only = [
+        flag
+        for flag, given in (
+            ("--standing-seconds", args.standing_seconds != 1.0),
+            ("--template-from", args.template_from is not None),
+            ("--calibrate-colours", args.calibrate_colours != 0),
+        )
+        if given
+    ]
+    if args.realtime and not args.stream:
+        raise ValueError("--realtime paces the live stream: give --stream udp://HOST:PORT too")
     if is_session_file(path):
+        if recording_only:
+            raise ValueError(
+                f"{path} is a session (markers already tracked): {', '.join(recording_only)} apply to recordings only"
+            )
         session = load_session(path)
         print(f"{path}: session of {len(session['timestamps'])} frames at {float(session['fps']):g} fps")
     else:
@@ -116,23 +139,40 @@ def run(args: argparse.Namespace) -> int:
             template_from=args.template_from,
         )
         session, tracked, keep, _, _ = session_from_recording(ns)
-        print(f"{path}: {int(keep.sum())} usable frames tracked by the vision front end")
+        unusable = len(tracked.problems)
+        print(
+            f"{path}: {int(keep.sum())} frames tracked by the vision front end"
+            + (f" ({unusable} of them unusable: no markers)" if unusable else "")
+        )
         if not args.no_video:
             source = open_recording(path)
 
             def colour_frames_gen():
                 with source:
                     for i, frame in enumerate(source):
+                        if i >= len(keep):
+                            break
                         if keep[i]:
                             yield frame.colour
 
             colour_frames = colour_frames_gen()
-        known_mount = json.loads(str(session["source"])).get("ground_truth", False)
-        if args.mount is not None or not known_mount:
-            session["T_waist_camera"] = _mount(args.mount or "85,0.18")
-            print(
-                f"camera mount: {args.mount or '85,0.18'} (pitch down in degrees, metres in front of the hips)"
-            )
+    # A mount the session does not know (a real recording through `llt markers` or here): --mount or the
+    # default rig's; a mount from the ground truth of a simulated or rendered session is kept unless --mount.
+    source_info = json.loads(str(session.get("source", "{}")) or "{}")
+    unknown_mount = source_info.get("generator") == "llt markers" and not source_info.get(
+        "ground_truth", False
+    )
+    if args.mount is not None or unknown_mount:
+        session["T_waist_camera"] = _mount(args.mount or DEFAULT_MOUNT)
+        print(
+            f"camera mount: {args.mount or DEFAULT_MOUNT} (pitch down in degrees, metres in front of the hips)"
+        )
+    if abs(float(session["fps"]) / MODEL_FPS - 1.0) > 0.05:
+        print(
+            f"warning: {path} runs at {float(session['fps']):g} fps; the shipped model was trained at "
+            f"{MODEL_FPS:g} fps (its 50-frame window and per-frame turn assume that rate)",
+            file=sys.stderr,
+        )
 
     on_frame = None
     stream = None
@@ -155,13 +195,23 @@ def run(args: argparse.Namespace) -> int:
             stream.send(frame_message(i, out, names))
 
     t0 = time.perf_counter()
-    tracker, result = track_session(session, model, on_frame)
+    try:
+        tracker, result = track_session(session, model, on_frame)
+    finally:
+        if stream is not None:
+            stream.close()
     elapsed = time.perf_counter() - t0
     n = len(result["time"])
     print(f"tracked {n} frames in {elapsed:.1f} s ({n / elapsed:.0f} frames/s, compilation included)")
+    if n < len(session["timestamps"]):
+        print(f"interrupted after {n} of {len(session['timestamps'])} frames: writing what was tracked")
+        session = {
+            k: (v[:n] if k not in _STATIC and np.ndim(v) and len(v) == len(session["timestamps"]) else v)
+            for k, v in session.items()
+        }
     if stream is not None:
-        print(f"sent {stream.sent} frames to {args.stream}")
-        stream.close()
+        failed = f" ({stream.failed} refused by the network)" if stream.failed else ""
+        print(f"sent {stream.sent} frames to {args.stream}{failed}")
     written = write_track(
         args.out,
         session,
