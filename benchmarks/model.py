@@ -9,7 +9,8 @@ Targets: >= 2x the PyTorch training throughput, <= 0.5 ms batch-1 latency.
 
     .venv/bin/python benchmarks/model.py [--batch 64] [--runs 5]
 
-Ends with one JSON line: train_samples_per_s, torch_train_samples_per_s, latency_ms, torch_latency_ms, params.
+Ends with one JSON line: train_samples_per_s, torch_train_samples_per_s, latency_ms, torch_latency_ms,
+latency_last_frame_ms (the streaming tracker's call: the last frame's estimate only), params.
 """
 
 from __future__ import annotations
@@ -78,6 +79,12 @@ def main() -> None:
     x1, v1 = jnp.asarray(feats[:1]), jnp.asarray(vis[:1])
     infer(params, x1, v1).block_until_ready()
     jax_lat = _latency_ms(lambda: infer(params, x1, v1).block_until_ready(), args.latency_calls, args.runs)
+    # What the streaming tracker calls: only the last frame's estimate (the fusion block's last query).
+    infer_last = jax.jit(lambda p, x, v: apply_fn(p, x, v, last_only=True))
+    infer_last(params, x1, v1).block_until_ready()
+    last_lat = _latency_ms(
+        lambda: infer_last(params, x1, v1).block_until_ready(), args.latency_calls, args.runs
+    )
     tx = optax.adam(1e-3)
     opt_state = tx.init(params)
 
@@ -145,6 +152,7 @@ def main() -> None:
         "torch_train_samples_per_s": float(np.median(torch_rates)),
         "latency_ms": float(np.median(jax_lat)),
         "torch_latency_ms": float(np.median(torch_lat)),
+        "latency_last_frame_ms": float(np.median(last_lat)),
         "params": n_jax,
     }
     print(
@@ -154,6 +162,7 @@ def main() -> None:
     print(f"torch train samples/s per run: {[round(r) for r in torch_rates]}")
     print(f"JAX   batch-1 latency ms per run: {[round(r, 3) for r in jax_lat]}")
     print(f"torch batch-1 latency ms per run: {[round(r, 3) for r in torch_lat]}")
+    print(f"JAX   batch-1 last-frame-only latency ms per run: {[round(r, 3) for r in last_lat]}")
     print(
         f"training: JAX / torch = {res['train_samples_per_s'] / res['torch_train_samples_per_s']:.2f}x (target >= 2x); "
         f"latency: JAX {res['latency_ms']:.3f} ms (target <= 0.5 ms), torch / JAX = "
