@@ -111,7 +111,14 @@ class StackedLinear(nnx.Module):
             # take a third less time at batch 1 (benchmarks/model.py). Same parameters, same result.
             ys = [x[..., s, :] @ kernel[s] for s in range(kernel.shape[0])]
             return jnp.stack(ys, axis=-2) + _lift(bias, x.ndim)
-        return jnp.einsum("...si,sio->...so", x, kernel) + _lift(bias, x.ndim)
+        # Many rows (training): the stream axis first and the rows contiguous, one batched dot. XLA:CPU runs
+        # this (and its gradient) about twice as fast as the einsum "...si,sio->...so" with the stream axis
+        # in the middle; training throughput +35 % (benchmarks/model.py). Same parameters, same result.
+        streams, d_in, d_out = kernel.shape
+        lead = x.shape[:-2]
+        xs = jnp.moveaxis(x, -2, 0).reshape(streams, -1, d_in)
+        y = jax.lax.dot_general(xs, kernel, (((2,), (1,)), ((0,), (0,))))
+        return jnp.moveaxis(y.reshape(streams, *lead, d_out), 0, -2) + _lift(bias, x.ndim)
 
 
 class StackedLayerNorm(nnx.Module):

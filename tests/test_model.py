@@ -116,7 +116,8 @@ def test_shipped_model_loads_and_runs():
 
 
 def test_small_and_large_batches_take_the_same_math(tiny):
-    # StackedLinear uses per-stream 2-D dots for few rows and one einsum for many: both must agree.
+    # StackedLinear uses per-stream 2-D dots for few rows and one batched dot (streams first) for many: both
+    # must agree.
     f, _, params = tiny
     feats, vis = _inputs(5, (1,))
     many = f(params, jnp.repeat(feats, 40, 0), jnp.repeat(vis, 40, 0))  # 40 x 8 rows > 256
