@@ -23,19 +23,15 @@ from training import track as track_mod
 
 
 def _render_part(session: dict, seed: int) -> dict[str, np.ndarray]:
-    from training.render import RenderConfig, render_frames
+    from training.render import RenderConfig, render_session
 
-    colour, depth, pixels, disc = [], [], [], []
-    for fr in render_frames(session, RenderConfig(seed=seed)):
-        colour.append(fr.colour)
-        depth.append(fr.depth)
-        pixels.append(fr.marker_pixels)
-        disc.append(fr.marker_disc_pixels)
+    r = render_session(session, RenderConfig(seed=seed))
+    gt = r["ground_truth"]
     return {
-        "colour": np.stack(colour),
-        "depth": np.stack(depth),
-        "pixels": np.stack(pixels),
-        "disc": np.stack(disc),
+        "colour": r["colour"],
+        "depth": r["depth"],
+        "pixels": gt["marker_pixels"],
+        "disc": gt["marker_disc_pixels"],
     }
 
 
