@@ -32,8 +32,8 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import llt_jax as L  # noqa: E402
-from llt_jax import vision  # noqa: E402
 from llt_jax._recording import ArraySource  # noqa: E402
+from training.demo import frame_latency  # noqa: E402
 from training.simulator import simulate_session  # noqa: E402
 from training.track import tracker_for  # noqa: E402
 
@@ -48,33 +48,6 @@ def stream_latency(tracker, session, steps: int | None = None) -> np.ndarray:
         jax.device_get(stream.push_markers(m[i], v[i], n[i], t[i]))
         out[i] = time.perf_counter() - a
     return 1e3 * out
-
-
-def vision_latency(tracker, frames: dict, steps: int) -> tuple[np.ndarray, np.ndarray]:
-    src = ArraySource(
-        frames["colour"],
-        frames["depth"],
-        frames["timestamps"],
-        frames["intrinsics"],
-        floor_normal_camera=frames["floor_normal_camera"],
-    )
-    loop = list(src)
-    stream = L.StreamingTracker(tracker)
-    period = loop[-1].timestamp - loop[0].timestamp + 0.04
-    vis_ms, step_ms = np.empty(steps), np.empty(steps)
-    template = np.asarray(tracker.template)
-    for i in range(steps):
-        frame = loop[i % len(loop)]
-        ts = frame.timestamp + period * (i // len(loop))
-        a = time.perf_counter()
-        det, stream.vision_state = vision.track_frame(
-            frame, stream.vision_state, stream.vision_config, template
-        )
-        b = time.perf_counter()
-        jax.device_get(stream.push_markers(det.markers, det.marker_visible, frame.floor_normal_camera, ts))
-        c = time.perf_counter()
-        vis_ms[i], step_ms[i] = 1e3 * (b - a), 1e3 * (c - b)
-    return vis_ms, step_ms
 
 
 def main() -> int:
@@ -112,8 +85,17 @@ def main() -> int:
     demo = demo_session(n_frames=args.render_frames, fps=25.0)
     frames = render_session(demo, RenderConfig(seed=0))
     vtracker = L.make_tracker(demo["template"], demo["T_waist_camera"], fps=25.0, model=model)
-    vision_latency(vtracker, frames, 20)  # compile, warm OpenCV
-    vis_ms, step_ms = vision_latency(vtracker, frames, args.vision_steps)
+    loop = list(
+        ArraySource(
+            frames["colour"],
+            frames["depth"],
+            frames["timestamps"],
+            frames["intrinsics"],
+            floor_normal_camera=frames["floor_normal_camera"],
+        )
+    )
+    # 20 frames compile the step and warm OpenCV before the timed ones
+    vis_ms, step_ms = frame_latency(L.StreamingTracker(vtracker), loop, args.vision_steps, warmup=20)
     total = vis_ms + step_ms
     print(
         f"step with vision: median {np.median(total):.3f} ms (vision {np.median(vis_ms):.3f} ms + step "

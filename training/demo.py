@@ -56,12 +56,38 @@ def render_parallel(
     return {k: np.concatenate([r[k] for r in results]) for k in results[0]}
 
 
+def frame_latency(stream, frames, steps: int | None = None, warmup: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Time `steps` frames (default: each once) through `vision.track_frame` and then `stream.push_markers`
+    (the jitted step and the transfer of its output), looping over `frames` with increasing timestamps.
+    The first `warmup` frames (compilation) are not timed. Returns (vision ms, step ms) per timed frame."""
+    import jax
+
+    from llt_jax import vision
+
+    steps = len(frames) - warmup if steps is None else steps
+    period = frames[-1].timestamp - frames[0].timestamp + 1.0 / 25.0
+    template = np.asarray(stream.tracker.template)
+    vision_ms, step_ms = np.empty(steps), np.empty(steps)
+    for i in range(warmup + steps):
+        frame = frames[i % len(frames)]
+        a = time.perf_counter()
+        det, stream.vision_state = vision.track_frame(
+            frame, stream.vision_state, stream.vision_config, template
+        )
+        b = time.perf_counter()
+        ts = frame.timestamp + period * (i // len(frames))
+        jax.device_get(stream.push_markers(det.markers, det.marker_visible, frame.floor_normal_camera, ts))
+        c = time.perf_counter()
+        if i >= warmup:
+            vision_ms[i - warmup], step_ms[i - warmup] = 1e3 * (b - a), 1e3 * (c - b)
+    return vision_ms, step_ms
+
+
 def run_demo(
     out_dir: pathlib.Path, seed: int = 0, progress: bool = True, workers: int = 2, quick: bool = False
 ) -> dict[str, Any]:
     """Run every step and write the report; returns the figures (also in DIR/demo.json). `quick`: the
     short plan (a 4.6 s smoke test) instead of the 23.5 s demo walk."""
-    import jax
 
     import llt_jax as L
     from llt_jax import vision
@@ -132,22 +158,7 @@ def run_demo(
     )
 
     # per-frame latency of the streaming step, with and without the vision front end
-    stream = L.StreamingTracker(tracker)
-    step_ms, vision_ms = [], []
-    for i, frame in enumerate(source):
-        if i >= min(150, n):
-            break
-        a = time.perf_counter()
-        det, stream.vision_state = vision.track_frame(
-            frame, stream.vision_state, stream.vision_config, template
-        )
-        b = time.perf_counter()
-        out = stream.push_markers(det.markers, det.marker_visible, frame.floor_normal_camera, frame.timestamp)
-        jax.block_until_ready(out)
-        c = time.perf_counter()
-        if i >= 10:  # after compilation
-            vision_ms.append(1e3 * (b - a))
-            step_ms.append(1e3 * (c - b))
+    vision_ms, step_ms = frame_latency(L.StreamingTracker(tracker), list(source)[: min(150, n)], warmup=10)
     latency = {
         "step_ms_p50_no_vision": float(np.median(step_ms)),
         "vision_ms_p50": float(np.median(vision_ms)),

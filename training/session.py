@@ -191,6 +191,18 @@ def _json_default(value: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
+def json_safe(value: Any) -> Any:
+    """`value` with every non-finite float (NaN: a figure resting on no frames; infinity) as None, so that
+    `json.dumps(..., allow_nan=False)` writes standard JSON (null), which every parser (Unity's too) reads."""
+    if isinstance(value, float):
+        return value if np.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    return value
+
+
 def to_json(value: Any) -> str:
     """Compact, key-sorted JSON (numpy scalars and arrays allowed), as stored in `subject` and `source`."""
     if isinstance(value, str):

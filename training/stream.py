@@ -21,6 +21,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from training.session import json_safe
+
 SCHEMA = "llt-jax/avatar/1"
 MAX_DATAGRAM = 65000
 
@@ -52,17 +54,6 @@ def _quaternion_wxyz(R: np.ndarray) -> list[float]:
         q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
     q = np.asarray(q) / np.linalg.norm(q)
     return [float(v) for v in (q if q[0] >= 0 else -q)]
-
-
-def _finite(x):
-    """JSON has no NaN or infinity (Unity's parsers reject them): non-finite numbers become null."""
-    if isinstance(x, float):
-        return x if np.isfinite(x) else None
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_finite(v) for v in x]
-    return x
 
 
 def frame_message(frame: int, out, joint_names: Sequence[str]) -> dict:
@@ -111,7 +102,7 @@ class UdpStream:
 
     def send(self, message: dict) -> bool:
         """Send one message; False (and `failed` counted) when the network refused it."""
-        data = (json.dumps(_finite(message), separators=(",", ":"), allow_nan=False) + "\n").encode()
+        data = (json.dumps(json_safe(message), separators=(",", ":"), allow_nan=False) + "\n").encode()
         if len(data) > MAX_DATAGRAM:
             raise ValueError(f"stream message of {len(data)} bytes does not fit one UDP datagram")
         try:

@@ -19,6 +19,7 @@ import numpy as np
 
 import kinematics as kin
 import llt_jax as L
+from training.session import json_safe
 
 
 def skeleton_of(session: Mapping[str, np.ndarray]) -> kin.Skeleton:
@@ -103,19 +104,9 @@ def _atomic_savez(path: pathlib.Path, arrays: Mapping[str, Any]) -> None:
     os.replace(tmp, path)
 
 
-def _finite(x):
-    if isinstance(x, float):
-        return x if np.isfinite(x) else None
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_finite(v) for v in x]
-    return x
-
-
 def write_json(path: pathlib.Path, value: Any) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(_finite(value), indent=1, allow_nan=False) + "\n")
+    tmp.write_text(json.dumps(json_safe(value), indent=1, allow_nan=False) + "\n")
     os.replace(tmp, path)
 
 

@@ -51,6 +51,7 @@ def run(args: argparse.Namespace) -> int:
 
     from llt_jax import load_model
     from training.evaluate import evaluate_sessions, plot_report
+    from training.session import json_safe
     from training.windows import load_sessions
 
     apply_fn, params, config = load_model(args.checkpoint)
@@ -79,15 +80,8 @@ def run(args: argparse.Namespace) -> int:
     out = pathlib.Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
 
-    def finite(x):  # NaN (a figure resting on no frames, an RTE of clips under 10 s) is null in JSON
-        if isinstance(x, dict):
-            return {k: finite(v) for k, v in x.items()}
-        if isinstance(x, list):
-            return [finite(v) for v in x]
-        return None if isinstance(x, float) and x != x else x
-
     with tempfile.NamedTemporaryFile("w", dir=out.parent, suffix=".tmp", delete=False) as f:
-        json.dump(finite(report), f, indent=1, allow_nan=False)
+        json.dump(json_safe(report), f, indent=1, allow_nan=False)
     os.replace(f.name, out)
     if args.plots:
         for p in plot_report(sessions, preds, names, args.plots):

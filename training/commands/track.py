@@ -82,9 +82,6 @@ def _mount(text: str):
     return mount_transform(pitch, forward).astype(np.float32)
 
 
-_STATIC = frozenset({"template", "intrinsics", "image_size", "depth_range", "T_waist_camera"})
-
-
 def is_session_file(path: pathlib.Path) -> bool:
     import numpy as np
 
@@ -205,10 +202,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"tracked {n} frames in {elapsed:.1f} s ({n / elapsed:.0f} frames/s, compilation included)")
     if n < len(session["timestamps"]):
         print(f"interrupted after {n} of {len(session['timestamps'])} frames: writing what was tracked")
-        session = {
-            k: (v[:n] if k not in _STATIC and np.ndim(v) and len(v) == len(session["timestamps"]) else v)
-            for k, v in session.items()
-        }
+        from training.render import session_window
+
+        t = np.asarray(session["timestamps"], np.float64)
+        session = session_window(session, 0.0, float(t[n] - t[0]))  # the first n frames
     if stream is not None:
         failed = f" ({stream.failed} refused by the network)" if stream.failed else ""
         print(f"sent {stream.sent} frames to {args.stream}{failed}")
