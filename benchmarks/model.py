@@ -119,6 +119,7 @@ def main() -> None:
         config.heads,
         config.ffn_factor,
         config.mlp_hidden,
+        config.frame_differences,
         config.label_scale,
     )
     opt = torch.optim.Adam(model.parameters(), 1e-3)

@@ -39,15 +39,21 @@ class Block(nn.Module):
 
 
 class FootStream(nn.Module):
-    def __init__(self, window: int, d: int, layers: int, heads: int, ffn_factor: int):
+    def __init__(self, window: int, d: int, layers: int, heads: int, ffn_factor: int, differences: bool):
         super().__init__()
-        self.embed = nn.Linear(9, d)
+        self.differences = differences
+        self.embed = nn.Linear(19 if differences else 9, d)
         self.visible_embed = nn.Parameter(torch.zeros(d))
         self.blocks = nn.ModuleList([Block(d, heads, ffn_factor) for _ in range(layers)])
         self.norm = nn.LayerNorm(d, eps=1e-6)
 
     def forward(self, feats: torch.Tensor, visible: torch.Tensor, position: torch.Tensor) -> torch.Tensor:
         x = torch.where(visible[..., None], feats, torch.zeros_like(feats))
+        if self.differences:  # llt_jax._model._frame_differences
+            both = (visible[:, 1:] & visible[:, :-1])[..., None]
+            d = torch.where(both, (x[:, 1:] - x[:, :-1]) * 10.0, torch.zeros_like(x[:, 1:]))
+            d, both = (torch.nn.functional.pad(a, (0, 0, 1, 0)) for a in (d, both.to(x.dtype)))
+            x = torch.cat([x, d, both], -1)
         x = self.embed(x) + visible[..., None].float() * self.visible_embed + position
         for block in self.blocks:
             x = block(x, visible)
@@ -65,12 +71,13 @@ class TorchLLT(nn.Module):
         heads=4,
         ffn_factor=2,
         mlp_hidden=128,
+        frame_differences=False,
         label_scale=(1.0, 1.0, 0.05),
     ):
         super().__init__()
         self.position = nn.Parameter(torch.randn(window, d_foot) * 0.02)  # shared by both streams, as in JAX
         self.streams = nn.ModuleList(
-            [FootStream(window, d_foot, foot_layers, heads, ffn_factor) for _ in range(2)]
+            [FootStream(window, d_foot, foot_layers, heads, ffn_factor, frame_differences) for _ in range(2)]
         )
         self.fusion = nn.ModuleList([Block(2 * d_foot, heads, ffn_factor) for _ in range(fusion_layers)])
         self.norm = nn.LayerNorm(2 * d_foot, eps=1e-6)

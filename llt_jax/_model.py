@@ -54,6 +54,8 @@ class LLTConfig:
     ffn_factor: int = 2
     """Feed-forward width = ffn_factor * block width."""
     mlp_hidden: int = 128
+    frame_differences: bool = True
+    """Also embed each foot's change since the previous frame (zero unless the foot is visible in both)."""
     label_scale: tuple[float, float, float] = (1.0, 1.0, 0.05)
 
     def __post_init__(self):
@@ -162,6 +164,19 @@ class Block(nnx.Module):
         return x + self.ffn_out(jax.nn.gelu(self.ffn_in(self.norm2(x))))
 
 
+DIFFERENCE_SCALE = 10.0
+"""Frame differences are multiplied by this (a foot in stance moves ~5 cm per frame at 25 fps)."""
+
+
+def _frame_differences(x: Array, visible: Array) -> tuple[Array, Array]:
+    """(features(t) - features(t - 1)) * DIFFERENCE_SCALE where the foot is visible in both frames, else 0,
+    and that condition as a 0/1 column. x: (..., N, 2, F) with invisible frames already zero."""
+    prev = jnp.concatenate([jnp.zeros_like(x[..., :1, :, :]), x[..., :-1, :, :]], axis=-3)
+    prev_vis = jnp.concatenate([jnp.zeros_like(visible[..., :1, :]), visible[..., :-1, :]], axis=-2)
+    both = (visible & prev_vis)[..., None]
+    return jnp.where(both, (x - prev) * DIFFERENCE_SCALE, 0.0), both.astype(x.dtype)
+
+
 def _sinusoid(n: int, d: int) -> np.ndarray:
     """Fixed temporal position encoding (Vaswani et al. 2017), (n, d)."""
     pos = np.arange(n)[:, None]
@@ -178,7 +193,8 @@ class LowerLimbTransformer(nnx.Module):
     def __init__(self, config: LLTConfig, *, rngs: nnx.Rngs):
         c = config
         self.config = c
-        self.embed = StackedLinear(2, N_FEATURES, c.d_foot, rngs=rngs)
+        n_in = 2 * N_FEATURES + 1 if c.frame_differences else N_FEATURES
+        self.embed = StackedLinear(2, n_in, c.d_foot, rngs=rngs)
         self.visible_embed = nnx.Param(jnp.zeros((2, c.d_foot), jnp.float32))
         self.position = nnx.Param(jnp.asarray(_sinusoid(c.window, c.d_foot)))
         self.foot_blocks = nnx.List(
@@ -203,6 +219,8 @@ class LowerLimbTransformer(nnx.Module):
         vis = visible[..., None].astype(jnp.float32)
         # Zero invisible frames' features so that nothing downstream can depend on them.
         x = jnp.where(visible[..., None], features.astype(jnp.float32), 0.0)
+        if c.frame_differences:
+            x = jnp.concatenate([x, *_frame_differences(x, visible)], axis=-1)
         x = self.embed(x)
         x = x + vis * _lift(self.visible_embed[...], x.ndim) + _lift(self.position[...][:, None, :], x.ndim)
         for block in self.foot_blocks:
@@ -348,7 +366,8 @@ def restore_params(path: str | pathlib.Path) -> tuple[LLTConfig, Any]:
     """(config, params) of the latest (or the named) step of a checkpoint directory."""
     directory, step = _checkpoint_step(pathlib.Path(path))
     step, meta = read_checkpoint_meta(directory, step)
-    config = LLTConfig.from_dict(meta["model_config"])
+    # Checkpoints written before `frame_differences` existed have plain feature inputs.
+    config = LLTConfig.from_dict({"frame_differences": False, **meta["model_config"]})
     _, abstract = abstract_params(config)
     one_device = jax.sharding.SingleDeviceSharding(jax.devices()[0])  # whatever the training run used
     abstract = jax.tree_util.tree_map(

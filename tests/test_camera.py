@@ -38,11 +38,15 @@ def walk() -> sim.Motion:
 
 
 def test_mount_axes_follow_opencv():
-    T = cam.mount_transform(pitch_down_deg=85.0, forward=0.18)
+    landscape = cam.mount_transform(pitch_down_deg=85.0, forward=0.18, roll_deg=0.0)[:3, :3]
+    np.testing.assert_allclose(landscape[:, 0], [0.0, -1.0, 0.0], atol=1e-12)  # image x = wearer's right
+    T = cam.mount_transform(pitch_down_deg=85.0, forward=0.18)  # the default: on its side
     R = T[:3, :3]
     np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
     assert np.isclose(np.linalg.det(R), 1.0)
-    np.testing.assert_allclose(R[:, 0], [0.0, -1.0, 0.0], atol=1e-12)  # image x = wearer's right
+    np.testing.assert_allclose(R[:, 1], [0.0, -1.0, 0.0], atol=1e-12)  # image y = wearer's right
+    assert R[0, 0] > 0.99  # image x toward the toes
+    np.testing.assert_allclose(R[:, 2], landscape[:, 2], atol=1e-12)  # the same optical axis
     optical = R[:, 2]
     assert np.isclose(np.degrees(np.arcsin(-optical[2])), 85.0)  # looking down by the pitch
     assert optical[0] > 0  # and forward

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -14,9 +16,12 @@ from llt_jax import LLTConfig, init_model
 TINY = LLTConfig(window=8, d_foot=16, foot_layers=1, fusion_layers=1, heads=2, mlp_hidden=16)
 
 
-@pytest.fixture(scope="module")
-def tiny():
-    apply_fn, params = init_model(TINY, jax.random.key(0))
+@pytest.fixture(scope="module", params=[False, True], ids=["features", "with-differences"])
+def tiny(request):
+    # Every law below holds with and without the frame-difference inputs.
+    apply_fn, params = init_model(
+        dataclasses.replace(TINY, frame_differences=request.param), jax.random.key(0)
+    )
     # Perturb the zero-initialised parameters (biases, norms) so that every path carries signal.
     rng = np.random.default_rng(1)
     params = jax.tree_util.tree_map(

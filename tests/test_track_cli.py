@@ -189,8 +189,11 @@ def test_mount_option_is_checked():
     from training.camera import mount_transform
     from training.commands.track import _mount
 
-    np.testing.assert_allclose(_mount("80,0.15"), mount_transform(80.0, 0.15), atol=1e-6)
+    np.testing.assert_allclose(_mount("80,0.15"), mount_transform(80.0, 0.15, roll_deg=-90.0), atol=1e-6)
+    np.testing.assert_allclose(_mount("80,0.15,0"), mount_transform(80.0, 0.15, roll_deg=0.0), atol=1e-6)
     with pytest.raises(ValueError, match="PITCH_DEG,FORWARD_M"):
         _mount("85")
+    with pytest.raises(ValueError, match="roll within 180"):
+        _mount("85,0.18,270")
     with pytest.raises(ValueError, match="0-90 degrees"):
         _mount("120,0.1")

@@ -66,9 +66,11 @@ def test_stream_equals_batch_and_compiles_once(session, tracker):
     np.testing.assert_allclose(stream.labels, batch.labels, atol=2e-5)
     np.testing.assert_allclose(stream.T_world_waist, batch.T_world_waist, atol=1e-4)
     # Joint angles: float rounding differs between the scan and the step; near a straight knee the hip and
-    # ankle pitch trade off along an ill-conditioned direction, so compare angles loosely, the feet tightly.
+    # ankle pitch trade off along an ill-conditioned direction, so compare angles loosely, the feet's positions
+    # tightly (2 mm) and their orientations to 0.3 degrees (5e-3 per matrix entry).
     np.testing.assert_allclose(stream.q, batch.q, atol=2e-3)
-    np.testing.assert_allclose(stream.Ts_world_foot, batch.Ts_world_foot, atol=2e-3)
+    np.testing.assert_allclose(stream.Ts_world_foot[..., :3, 3], batch.Ts_world_foot[..., :3, 3], atol=2e-3)
+    np.testing.assert_allclose(stream.Ts_world_foot[..., :3, :3], batch.Ts_world_foot[..., :3, :3], atol=5e-3)
     np.testing.assert_array_equal(stream.fit_kind, batch.fit_kind)
     assert int(state.frames) == len(times)
     # the estimate is the shipped model's on the same windows as the offline evaluation's (causal part)

@@ -9,11 +9,11 @@ capture (BVH import) both go through `observe`.
 Public API (signatures are kept stable; others build on them):
 
 - `CameraRig(intrinsics, image_size, depth_range, T_waist_camera)`: frozen dataclass, numpy arrays.
-  `CameraRig.default(pitch_down_deg=85.0, forward=0.18, height=0.0)` is the D435-like default
-  (640x480, 69 x 42 degree colour field of view, depth 0.2-3 m, 0.10 m in front of the belt, which
-  is 0.18 m in front of the pelvis origin);
+  `CameraRig.default(pitch_down_deg=85.0, forward=0.18, height=0.0, roll_deg=-90.0)` is the D435-like
+  default (640x480, 69 x 42 degree colour field of view, depth 0.2-3 m, 0.10 m in front of the belt, which
+  is 0.18 m in front of the pelvis origin, on its side so that the wide field spans the walking direction);
   `CameraRig.from_fov(h_fov_deg, v_fov_deg, ...)` builds other pinholes; `rig.project(p_camera)`.
-- `sample_rig(rng, base=None, pitch_down_deg=85.0, forward=0.18) -> CameraRig`: per-session jitter of mount pitch/roll/yaw (a few degrees),
+- `sample_rig(rng, base=None, pitch_down_deg=85.0, forward=0.18, roll_deg=-90.0) -> CameraRig`: per-session jitter of mount pitch/roll/yaw (a few degrees),
   offset (centimetres) and intrinsics (about 1 %).
 - `shoe_template(foot_length=0.26, ankle_height=0.09, rng=None, jitter=0.004) -> (2, 3, 3)` marker
   positions in each foot frame (marker 0 toe box, 1 lateral mid-foot, 2 heel; left/right mirrored in y).
@@ -35,6 +35,12 @@ import numpy as np
 
 # Marker indices, the same on both shoes (notes/common.md, "Marker layout per shoe").
 TOE, LATERAL, HEEL = 0, 1, 2
+
+PORTRAIT_ROLL_DEG = -90.0
+"""The default mount's roll: the camera on its side, image x toward the toes and image y to the wearer's
+right, so that the sensor's wide (69 degree) field spans the walking direction rather than the width of
+the stance. Measured on simulated walks with the full noise model: a foot fitted in 45 % of frames
+instead of 29 %, neither foot in 24 % instead of 47 % (docs/simulator.md, "Camera")."""
 
 
 class PosesLike(Protocol):
@@ -66,13 +72,15 @@ def mount_transform(
     forward: float = 0.18,
     lateral: float = 0.0,
     height: float = 0.0,
-    roll_deg: float = 0.0,
+    roll_deg: float = PORTRAIT_ROLL_DEG,
     yaw_deg: float = 0.0,
 ) -> np.ndarray:
     """`T_waist_camera` (4, 4) of a camera `forward` m in front of the pelvis, optical axis pitched down.
 
-    The camera's OpenCV axes: z along the optical axis (forward tilted down by `pitch_down_deg`), x to the
-    wearer's right, y down in the image. Roll turns about the optical axis, yaw about the waist's z.
+    The camera's OpenCV axes: z along the optical axis (forward tilted down by `pitch_down_deg`). With
+    `roll_deg=0` x points to the wearer's right and y down the image (landscape: the wide field spans
+    left-right); the default roll of -90 degrees (`PORTRAIT_ROLL_DEG`) turns the camera on its side about
+    the optical axis: x toward the toes, y to the wearer's right. Yaw turns about the waist's z.
     """
     # Camera looking straight forward: x_c = -y_waist (right), y_c = -z_waist (down), z_c = x_waist.
     R_level = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
@@ -122,7 +130,12 @@ class CameraRig:
         )
 
     @staticmethod
-    def default(pitch_down_deg: float = 85.0, forward: float = 0.18, height: float = 0.0) -> CameraRig:
+    def default(
+        pitch_down_deg: float = 85.0,
+        forward: float = 0.18,
+        height: float = 0.0,
+        roll_deg: float = PORTRAIT_ROLL_DEG,
+    ) -> CameraRig:
         """RealSense D435-like: 640x480, 69 x 42 degree colour field of view, depth 0.2-3 m.
 
         The issue fixes the field of view at the D435 colour sensor's 69 x 42 degrees; at 640x480 that
@@ -131,8 +144,11 @@ class CameraRig:
         not from the belly: 0.10 m of suspension in front of the belt plus about 0.08 m from the hip
         joints to the belt line. Pitched 85 degrees down, the standing feet's toe and lateral markers
         are in view; the heels are seen only when the foot is ahead of the body (the paper, section 6).
+        The camera is on its side (`roll_deg`, see `PORTRAIT_ROLL_DEG`).
         """
-        return CameraRig.from_fov(T_waist_camera=mount_transform(pitch_down_deg, forward, 0.0, height))
+        return CameraRig.from_fov(
+            T_waist_camera=mount_transform(pitch_down_deg, forward, 0.0, height, roll_deg=roll_deg)
+        )
 
     def project(self, p_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pixel coordinates (..., 2) and depth z (...) of points (..., 3) in the camera frame."""
@@ -156,6 +172,7 @@ def sample_rig(
     base: CameraRig | None = None,
     pitch_down_deg: float = 85.0,
     forward: float = 0.18,
+    roll_deg: float = PORTRAIT_ROLL_DEG,
 ) -> CameraRig:
     """A rig for one session: the mount and the intrinsics jittered around the default.
 
@@ -169,7 +186,7 @@ def sample_rig(
         forward=forward + rng.uniform(-0.02, 0.02),
         lateral=rng.uniform(-0.01, 0.01),
         height=rng.uniform(-0.02, 0.02),
-        roll_deg=rng.uniform(-2.0, 2.0),
+        roll_deg=roll_deg + rng.uniform(-2.0, 2.0),
         yaw_deg=rng.uniform(-2.0, 2.0),
     )
     fx, fy, cx, cy = base.intrinsics

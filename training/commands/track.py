@@ -56,30 +56,39 @@ def register(subparsers) -> argparse.ArgumentParser:
     parser.add_argument(
         "--mount",
         default=None,
-        metavar="PITCH_DEG,FORWARD_M",
-        help="the camera's downward pitch (degrees) and its distance in front of the hip joints (metres), e.g. "
-        "85,0.18 (the default where the input does not know its mount: real recordings and their sessions)",
+        metavar="PITCH_DEG,FORWARD_M[,ROLL_DEG]",
+        help="the camera's downward pitch (degrees), its distance in front of the hip joints (metres) and its "
+        "roll about the optical axis (degrees; -90, the default, is on its side with image x toward the toes, "
+        "0 is landscape), e.g. 85,0.18,-90 (the default where the input does not know its mount: real "
+        "recordings and their sessions)",
     )
     parser.set_defaults(func=run)
     return parser
 
 
-DEFAULT_MOUNT = "85,0.18"  # training.camera.CameraRig.default()
+DEFAULT_MOUNT = "85,0.18,-90"  # training.camera.CameraRig.default()
 MODEL_FPS = 25.0  # the simulator's and the BVH importer's rate, which the shipped model was trained at
 
 
 def _mount(text: str):
     import numpy as np
 
-    from training.camera import mount_transform
+    from training.camera import PORTRAIT_ROLL_DEG, mount_transform
 
     try:
-        pitch, forward = (float(v) for v in text.split(","))
+        values = [float(v) for v in text.split(",")]
+        if len(values) not in (2, 3):
+            raise ValueError
     except ValueError:
-        raise ValueError(f"--mount: expected PITCH_DEG,FORWARD_M such as 85,0.18, got {text!r}") from None
-    if not (0.0 <= pitch <= 90.0 and -0.5 <= forward <= 0.5):
-        raise ValueError(f"--mount: pitch must be 0-90 degrees and forward within 0.5 m, got {text!r}")
-    return mount_transform(pitch, forward).astype(np.float32)
+        raise ValueError(
+            f"--mount: expected PITCH_DEG,FORWARD_M[,ROLL_DEG] such as 85,0.18,-90, got {text!r}"
+        ) from None
+    pitch, forward, roll = values if len(values) == 3 else (*values, PORTRAIT_ROLL_DEG)
+    if not (0.0 <= pitch <= 90.0 and -0.5 <= forward <= 0.5 and -180.0 <= roll <= 180.0):
+        raise ValueError(
+            f"--mount: pitch must be 0-90 degrees, forward within 0.5 m and roll within 180 degrees, got {text!r}"
+        )
+    return mount_transform(pitch, forward, roll_deg=roll).astype(np.float32)
 
 
 def is_session_file(path: pathlib.Path) -> bool:

@@ -50,6 +50,12 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     model = parser.add_argument_group("model size (defaults: llt_jax.LLTConfig)")
     for name in ("window", "d_foot", "foot_layers", "fusion_layers", "heads", "mlp_hidden"):
         model.add_argument(f"--{name.replace('_', '-')}", type=int, default=None, dest=name)
+    model.add_argument(
+        "--frame-differences",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="also embed each foot's change since the previous frame",
+    )
     dist = parser.add_argument_group(
         "multi-host (jax.distributed); data-parallel over local devices is automatic"
     )
@@ -95,7 +101,15 @@ def run(args: argparse.Namespace) -> int:
         config = dataclasses.replace(config, augment=AugmentConfig(0.0, 0.0, 0.0, 1))
     sizes = {
         k: getattr(args, k)
-        for k in ("window", "d_foot", "foot_layers", "fusion_layers", "heads", "mlp_hidden")
+        for k in (
+            "window",
+            "d_foot",
+            "foot_layers",
+            "fusion_layers",
+            "heads",
+            "mlp_hidden",
+            "frame_differences",
+        )
     }
     model_config = LLTConfig(**{k: v for k, v in sizes.items() if v is not None})
 
