@@ -197,3 +197,39 @@ def test_mount_option_is_checked():
         _mount("85,0.18,270")
     with pytest.raises(ValueError, match="0-90 degrees"):
         _mount("120,0.1")
+
+
+def test_camera_panel_turns_forward_up():
+    """A camera on its side records forward along image x; the video's panel turns it so forward is up."""
+    from training import video
+    from training.camera import CameraRig
+
+    rig = CameraRig.default()
+    T_camera_waist = np.linalg.inv(rig.T_waist_camera)
+    ahead = (T_camera_waist @ np.array([0.45, 0.0, -0.9, 1.0]))[:3]  # on the floor, ahead of the pelvis
+    behind = (T_camera_waist @ np.array([0.0, 0.0, -0.9, 1.0]))[:3]
+    markers = np.zeros((2, 3, 3))
+    markers[0, 0], markers[1, 0] = ahead, behind
+    visible = np.zeros((2, 3), bool)
+    visible[:, 0] = True
+    w, h = (int(v) for v in rig.image_size)
+    colour = np.zeros((h, w, 3), np.uint8)
+    args = (
+        colour,
+        rig.intrinsics,
+        rig.image_size,
+        markers,
+        visible,
+        np.tile(np.eye(4), (2, 1, 1)),
+        np.zeros(2),
+    )
+    plain = video.camera_panel(*args)
+    turned = video.camera_panel(*args, T_waist_camera=rig.T_waist_camera)
+    assert plain.shape[1] > plain.shape[0] and turned.shape[0] > turned.shape[1]  # landscape -> portrait
+
+    def row_of(img, rgb):
+        ys, _ = np.nonzero(np.all(img == np.array(rgb, np.uint8), axis=-1))
+        return ys.mean()
+
+    # the left foot's circle (ahead) above the right foot's (behind) once turned
+    assert row_of(turned, video._FOOT_COLOURS[0]) < row_of(turned, video._FOOT_COLOURS[1])

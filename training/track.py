@@ -199,6 +199,7 @@ def write_video(
                 result["marker_visible"][i],
                 T_camera_foot[i],
                 result["fit_kind"][i],
+                session["T_waist_camera"],
             )
             T = result["T_world_waist"][i]
             stick = V.stick_panel(

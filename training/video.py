@@ -31,6 +31,15 @@ def _pt(uv) -> tuple[int, int] | None:
     return int(round(float(uv[0]))), int(round(float(uv[1])))
 
 
+def _quarter_turns(T_waist_camera: np.ndarray) -> int:
+    """Counter-clockwise quarter turns (for `np.rot90`) that bring the wearer's forward to the image's up."""
+    forward = T_waist_camera[:3, :3].T @ np.array([1.0, 0.0, 0.0])  # in the camera frame
+    fx, fy = forward[0], forward[1]  # image right, image down
+    if abs(fx) >= abs(fy):
+        return 1 if fx > 0 else 3  # right -> up: one turn counter-clockwise
+    return 0 if fy < 0 else 2
+
+
 def camera_panel(
     colour: np.ndarray | None,
     intrinsics: np.ndarray,
@@ -39,9 +48,13 @@ def camera_panel(
     marker_visible: np.ndarray,
     T_camera_foot: np.ndarray,
     fit_kind: np.ndarray,
+    T_waist_camera: np.ndarray | None = None,
 ) -> np.ndarray:
     """The camera's view (RGB, PANEL_H high): the colour frame (or a dark canvas for marker-only sessions)
-    with the detected markers circled and each fitted foot's x (red), y (green), z (blue) axes."""
+    with the detected markers circled and each fitted foot's x (red), y (green), z (blue) axes.
+
+    With `T_waist_camera` the view is turned by quarter turns so that the wearer's forward points up the
+    panel (a camera mounted on its side records forward along the image's x)."""
     w, h = (int(v) for v in image_size)
     img = np.full((h, w, 3), 40, np.uint8) if colour is None else np.ascontiguousarray(colour).copy()
     for f in range(2):
@@ -57,6 +70,9 @@ def camera_panel(
                 tip = _pt(_project(origin + AXIS_LENGTH * T_camera_foot[f, :3, a], intrinsics))
                 if o is not None and tip is not None:
                     cv2.line(img, o, tip, c, 3, cv2.LINE_AA)
+    if T_waist_camera is not None:
+        img = np.ascontiguousarray(np.rot90(img, _quarter_turns(np.asarray(T_waist_camera, np.float64))))
+        h, w = img.shape[:2]
     label = "camera view" + ("" if colour is not None else " (markers only)")
     cv2.putText(img, label, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
     if h != PANEL_H:
