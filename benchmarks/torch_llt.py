@@ -1,7 +1,8 @@
 """A PyTorch reference of the Lower Limb Transformer, same architecture and size as `llt_jax.LLTConfig`.
 
 Used only by `benchmarks/model.py` to compare training throughput and batch-1 latency. It mirrors
-`llt_jax/_model.py` layer for layer (two per-foot streams with their own weights, pre-norm blocks, keys
+`llt_jax/_model.py` layer for layer (two per-foot streams with their own weights, each embedding the 9
+features plus their masked frame-to-frame differences and a flag (19 inputs), pre-norm blocks, keys
 masked where the foot is invisible with finfo.min, a never-visible foot's stream zeroed, concatenation,
 fusion block, MLP, linear head, output scale), written the way a PyTorch user would: one module per
 stream in an `nn.ModuleList`, `nn.Linear` / `nn.LayerNorm` / `nn.GELU(approximate="tanh")`.
@@ -71,7 +72,7 @@ class TorchLLT(nn.Module):
         heads=4,
         ffn_factor=2,
         mlp_hidden=128,
-        frame_differences=False,
+        frame_differences=True,
         label_scale=(1.0, 1.0, 0.05),
     ):
         super().__init__()

@@ -1,7 +1,9 @@
 """The Lower Limb Transformer (paper §3.2.2, Figure 4; DESIGN.md, "The Lower Limb Transformer").
 
-Two streams, one per foot: the 9 features of each frame are embedded (features of invisible frames are
-zeroed first and a learned "visible" embedding is added), a temporal position encoding is added, and
+Two streams, one per foot: the 9 features of each frame are embedded, with (`frame_differences`, the
+default) their change since the previous frame and a flag, 19 inputs in all (features of invisible frames
+are zeroed first, differences are zero unless the foot is visible in both frames, and a learned "visible"
+embedding is added), a temporal position encoding is added, and
 self-attention blocks run whose keys are masked where that foot is invisible. A stream whose foot is never
 visible in the window is zeroed explicitly (a fully masked attention row would otherwise come out as the
 mean of all frames). Both streams are concatenated per frame, pass a fusion self-attention block, then an

@@ -295,3 +295,20 @@ def test_llt_evaluate_writes_the_issue_keys_and_plots(tiny_checkpoint, session_d
         )
         == 2
     )
+
+
+def test_runs_from_before_frame_differences_resume_with_them_off(tmp_path):
+    """A checkpoint's meta from before `LLTConfig.frame_differences` existed has no such key: it was a run
+    with plain feature inputs, so resuming it with them off is allowed and with them on is refused."""
+    import dataclasses
+
+    from llt_jax import LLTConfig
+    from training.train import TrainConfig, _check_same_config
+
+    config = TrainConfig()
+    old = json.loads(LLTConfig(frame_differences=False).to_json())
+    del old["frame_differences"]
+    meta = {"model_config": old, "train_config": json.loads(json.dumps(config.as_dict()))}
+    _check_same_config(tmp_path, meta, LLTConfig(frame_differences=False), config)
+    with pytest.raises(ValueError, match="frame_differences: checkpoint False vs now True"):
+        _check_same_config(tmp_path, meta, dataclasses.replace(LLTConfig(), frame_differences=True), config)

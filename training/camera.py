@@ -40,7 +40,7 @@ PORTRAIT_ROLL_DEG = -90.0
 """The default mount's roll: the camera on its side, image x toward the toes and image y to the wearer's
 right, so that the sensor's wide (69 degree) field spans the walking direction rather than the width of
 the stance. Measured on simulated walks with the full noise model: a foot fitted in 45 % of frames
-instead of 29 %, neither foot in 24 % instead of 47 % (docs/simulator.md, "Camera")."""
+instead of 29 %, neither foot in 24 % instead of 47 % (docs/simulator.md, "The waist camera")."""
 
 
 class PosesLike(Protocol):

@@ -686,10 +686,10 @@ def demo_session(
     """A small self-contained session (stand, then walk straight) for tests, benchmarks and docs.
 
     Not the gait simulator (`training.simulator`): feet alternate between stance and a swing that lifts
-    the foot, pitches it heel-up then toe-up and moves it forward; the waist sways. The camera is the
-    D435-like one (69 x 42 degree field of view, 0.10 m in front of the pelvis), pitched
-    `pitch_down_deg` down: the default 85 keeps all six markers in view while standing, which the
-    standing calibration needs. Arrays follow DESIGN.md's session keys."""
+    the foot, pitches it heel-up then toe-up and moves it forward; the waist sways. The camera has the
+    D435's 69 x 42 degree field of view but is deliberately not the simulator's default mount: held
+    landscape, 0.10 m in front of the pelvis, pitched `pitch_down_deg` down (the tests that use it were
+    written against this fixed geometry). Arrays follow DESIGN.md's session keys."""
     rng = np.random.default_rng(seed)
     w, h = image_size
     fx, fy = 0.5 * w / np.tan(np.deg2rad(34.5)), 0.5 * h / np.tan(np.deg2rad(21.0))

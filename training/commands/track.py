@@ -171,12 +171,14 @@ def run(args: argparse.Namespace) -> int:
     if args.mount is not None or unknown_mount:
         session["T_waist_camera"] = _mount(args.mount or DEFAULT_MOUNT)
         print(
-            f"camera mount: {args.mount or DEFAULT_MOUNT} (pitch down in degrees, metres in front of the hips)"
+            f"camera mount: {args.mount or DEFAULT_MOUNT} (pitch down in degrees, metres in front of the hips, "
+            "roll in degrees: -90 on its side, 0 landscape)"
         )
     if abs(float(session["fps"]) / MODEL_FPS - 1.0) > 0.05:
         print(
             f"warning: {path} runs at {float(session['fps']):g} fps; the shipped model was trained at "
-            f"{MODEL_FPS:g} fps (its 50-frame window and per-frame turn assume that rate)",
+            f"{MODEL_FPS:g} fps (its 50-frame window, per-frame turn and frame-to-frame foot differences assume "
+            "that rate)",
             file=sys.stderr,
         )
 

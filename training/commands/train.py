@@ -54,7 +54,8 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--frame-differences",
         action=argparse.BooleanOptionalAction,
         default=None,
-        help="also embed each foot's change since the previous frame",
+        help="also embed each foot's change since the previous frame (on by default, as in llt_jax.LLTConfig; "
+        "--no-frame-differences turns it off)",
     )
     dist = parser.add_argument_group(
         "multi-host (jax.distributed); data-parallel over local devices is automatic"
