@@ -15,6 +15,8 @@ import math
 import torch
 from torch import nn
 
+from llt_jax._model import DIFFERENCE_SCALE
+
 
 class Block(nn.Module):
     def __init__(self, d: int, heads: int, ffn_factor: int):
@@ -52,7 +54,7 @@ class FootStream(nn.Module):
         x = torch.where(visible[..., None], feats, torch.zeros_like(feats))
         if self.differences:  # llt_jax._model._frame_differences
             both = (visible[:, 1:] & visible[:, :-1])[..., None]
-            d = torch.where(both, (x[:, 1:] - x[:, :-1]) * 10.0, torch.zeros_like(x[:, 1:]))
+            d = torch.where(both, (x[:, 1:] - x[:, :-1]) * DIFFERENCE_SCALE, torch.zeros_like(x[:, 1:]))
             d, both = (torch.nn.functional.pad(a, (0, 0, 1, 0)) for a in (d, both.to(x.dtype)))
             x = torch.cat([x, d, both], -1)
         x = self.embed(x) + visible[..., None].float() * self.visible_embed + position

@@ -364,12 +364,20 @@ def restore_items(directory: str | pathlib.Path, step: int, abstract: dict[str, 
     return out
 
 
+# Options added after checkpoint format 1, with the value that checkpoints written before them meant.
+_ADDED_OPTIONS = {"frame_differences": False}
+
+
+def stored_model_config(d: dict[str, Any]) -> dict[str, Any]:
+    """A checkpoint's `model_config` dict with the options it predates filled in as they were then."""
+    return {**_ADDED_OPTIONS, **d}
+
+
 def restore_params(path: str | pathlib.Path) -> tuple[LLTConfig, Any]:
     """(config, params) of the latest (or the named) step of a checkpoint directory."""
     directory, step = _checkpoint_step(pathlib.Path(path))
     step, meta = read_checkpoint_meta(directory, step)
-    # Checkpoints written before `frame_differences` existed have plain feature inputs.
-    config = LLTConfig.from_dict({"frame_differences": False, **meta["model_config"]})
+    config = LLTConfig.from_dict(stored_model_config(meta["model_config"]))
     _, abstract = abstract_params(config)
     one_device = jax.sharding.SingleDeviceSharding(jax.devices()[0])  # whatever the training run used
     abstract = jax.tree_util.tree_map(

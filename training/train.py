@@ -40,6 +40,7 @@ from llt_jax._model import (
     make_apply,
     read_checkpoint_meta,
     restore_items,
+    stored_model_config,
     tree_checksum,
 )
 
@@ -129,8 +130,8 @@ def _check_same_config(directory: pathlib.Path, meta: dict, model_config: LLTCon
     }
     for name, value in want.items():
         have = meta.get(name, {})
-        if name == "model_config":  # written before `frame_differences` existed: plain feature inputs
-            have = {"frame_differences": False, **have}
+        if name == "model_config":
+            have = stored_model_config(have)
         diff = sorted(k for k in set(have) | set(value) if have.get(k) != value.get(k))
         if diff:
             details = ", ".join(f"{k}: checkpoint {have.get(k)!r} vs now {value.get(k)!r}" for k in diff)
