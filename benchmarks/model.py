@@ -32,7 +32,7 @@ from torch_llt import TorchLLT, count_params  # noqa: E402
 
 from llt_jax import LLTConfig, init_model  # noqa: E402
 from llt_jax._model import count_params as jax_count_params  # noqa: E402
-from training.losses import llt_loss  # noqa: E402
+from training.learn.losses import llt_loss  # noqa: E402
 
 
 def _median_rate(fn, steps: int, runs: int) -> list[float]:

@@ -6,7 +6,7 @@ version over a one-hour session, and memory.
 - Without vision: an hour of simulated markers (25 fps, 90,000 frames) streamed through
   `llt_jax.StreamingTracker.push_markers` one frame at a time (the jitted step + host transfer of the
   output), each frame timed. Flatness: median latency of the first and the last tenth of the hour.
-- With vision: 640x480 RGB-D frames rendered from a demo walk (`training.render`), looped with increasing
+- With vision: 640x480 RGB-D frames rendered from a demo walk (`training.sim.render`), looped with increasing
   timestamps, each timed through `vision.track_frame` (OpenCV) plus the step.
 - Batch: `llt_jax.track_batch` over the whole hour (fits and LLT vectorised, the feet and IK in one scan),
   timed warm (the second call).
@@ -33,9 +33,9 @@ import numpy as np  # noqa: E402
 
 import llt_jax as L  # noqa: E402
 from llt_jax._recording import ArraySource  # noqa: E402
-from training.demo import frame_latency  # noqa: E402
-from training.simulator import simulate_session  # noqa: E402
-from training.track import tracker_for  # noqa: E402
+from training.app.demo import frame_latency  # noqa: E402
+from training.app.track import tracker_for  # noqa: E402
+from training.sim.simulator import simulate_session  # noqa: E402
 
 
 def stream_latency(tracker, session, steps: int | None = None) -> np.ndarray:
@@ -80,7 +80,7 @@ def main() -> int:
     rss_stream = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
     # with vision: rendered frames, looped
-    from training.render import RenderConfig, demo_session, render_session
+    from training.sim.render import RenderConfig, demo_session, render_session
 
     demo = demo_session(n_frames=args.render_frames, fps=25.0)
     frames = render_session(demo, RenderConfig(seed=0))

@@ -19,9 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from training import camera as cam
-from training import session as ses
-from training import simulator as sim
+import llt_jax as L
+from training.data import session as ses
+from training.sim import observe as cam
+from training.sim import simulator as sim
 
 TARGET_SECONDS_PER_HOUR = 60.0
 
@@ -36,7 +37,7 @@ def one_run(minutes: float, seed: int, folder: Path) -> dict[str, float]:
         motion = sim.simulate_motion(np.random.default_rng(motion_ss), minutes / sessions, 25.0)
         t1 = time.perf_counter()
         rng = np.random.default_rng(camera_ss)
-        template = cam.shoe_template(motion.subject["foot_length"], motion.subject["ankle_height"], rng)
+        template = L.shoe_template(motion.subject["foot_length"], motion.subject["ankle_height"], rng)
         rig = cam.sample_rig(rng)
         cam.observe(motion, template, rig, np.random.default_rng(1))  # timed alone, result discarded
         t2 = time.perf_counter()

@@ -7,7 +7,7 @@ back-projection and assignment. Reading PNG files is not (a camera does not deco
 separately, as is the rigid fit (`fit_feet`) after the tracker. Reference in the same run: one full-frame
 HSV conversion + one threshold + connected components (what a naive tracker does six times).
 
-Recordings: rendered here from simulator sessions (`training.simulator.simulate_session`) unless given
+Recordings: rendered here from simulator sessions (`training.sim.simulator.simulate_session`) unless given
 with --recordings (rendered by `llt render`, which stores the ground truth). Accuracy is scored against
 the renderer's ground truth: marker 3D error (markers 0.4-1.2 m away), identity, markers reported while
 absent; foot-pose error after the rigid fit with the session's template.
@@ -32,8 +32,8 @@ from llt_jax._recording import open_recording
 
 def _render(seconds: float, seed: int, out: str) -> str:
     from llt_jax._recording import RecordingWriter
-    from training.render import RenderConfig, ground_truth, render_frames
-    from training.simulator import simulate_session
+    from training.sim.render import RenderConfig, ground_truth, render_frames
+    from training.sim.simulator import simulate_session
 
     session = simulate_session(seed, seconds / 60.0 + 0.01, fps=25.0)
     n = int(seconds * 25)

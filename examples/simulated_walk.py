@@ -17,7 +17,7 @@ import jax
 import numpy as np
 
 import kinematics as kin
-from training.simulator import simulate_motion
+from training.sim.simulator import simulate_motion
 
 HERE = pathlib.Path(__file__).resolve().parent
 

@@ -33,6 +33,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .geometry_np import axis_rotation
+
 __all__ = [
     "BvhClip",
     "BvhSkeleton",
@@ -149,19 +151,6 @@ class BvhClip:
 # ----------------------------------------------------------------------------------------------- rotations
 
 
-def _axis_rotation(axis: int, angle_rad: np.ndarray) -> np.ndarray:
-    """Rotation about a coordinate axis. (...) -> (..., 3, 3)."""
-    c, s = np.cos(angle_rad), np.sin(angle_rad)
-    R = np.zeros(np.shape(angle_rad) + (3, 3))
-    i, j = (axis + 1) % 3, (axis + 2) % 3
-    R[..., axis, axis] = 1.0
-    R[..., i, i] = c
-    R[..., j, j] = c
-    R[..., i, j] = -s
-    R[..., j, i] = s
-    return R
-
-
 def matrix_from_euler(angles_deg: np.ndarray, order: str) -> np.ndarray:
     """Rotation matrices from intrinsic Euler angles in degrees, as BVH rotation channels mean them.
 
@@ -173,7 +162,7 @@ def matrix_from_euler(angles_deg: np.ndarray, order: str) -> np.ndarray:
         raise ValueError(f"matrix_from_euler: {angles.shape[-1]} angles for order {order!r}")
     R = np.broadcast_to(np.eye(3), angles.shape[:-1] + (3, 3)).copy()
     for k, axis in enumerate(order.upper()):
-        R = R @ _axis_rotation(_AXIS[axis], angles[..., k])
+        R = R @ axis_rotation(_AXIS[axis], angles[..., k])
     return R
 
 

@@ -5,6 +5,22 @@ velocity and turn -> integrated trunk trajectory. Batching: geometry broadcasts 
 """
 
 from . import vision as vision  # the OpenCV front end (numpy at this boundary)
+from ._camera import DEFAULT_MOUNT as DEFAULT_MOUNT
+from ._camera import PORTRAIT_ROLL_DEG as PORTRAIT_ROLL_DEG
+from ._camera import CameraRig as CameraRig
+from ._camera import Mount as Mount
+from ._camera import mount_transform as mount_transform
+from ._camera import project as project
+from ._camera import unproject as unproject
+from ._markers import DEFAULT_COLOURS as DEFAULT_COLOURS
+from ._markers import DEFAULT_LAYOUT as DEFAULT_LAYOUT
+from ._markers import HEEL as HEEL
+from ._markers import LATERAL as LATERAL
+from ._markers import TOE as TOE
+from ._markers import MarkerColour as MarkerColour
+from ._markers import MarkerLayout as MarkerLayout
+from ._markers import marker_normals as marker_normals
+from ._markers import shoe_template as shoe_template
 from ._metrics import class_metrics as class_metrics
 from ._metrics import combine_trajectories as combine_trajectories
 from ._metrics import trajectory_metrics as trajectory_metrics

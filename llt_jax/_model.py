@@ -291,7 +291,7 @@ def load_model(checkpoint: str | pathlib.Path | None = None) -> tuple[ApplyFn, A
 
 
 # --- Checkpoints -------------------------------------------------------------------------------------------
-# A checkpoint directory is an Orbax `CheckpointManager` directory (written by `training/train.py`); every
+# A checkpoint directory is an Orbax `CheckpointManager` directory (written by `training/learn/train.py`); every
 # step holds the items `params`, `opt_state` and `meta` (JSON: model config, checksums, trainer state).
 # Orbax returns silently wrong values for overwritten bytes, so `meta` stores a SHA-256 of every array item
 # and reading checks it.

@@ -32,6 +32,8 @@ from typing import Protocol, runtime_checkable
 import cv2
 import numpy as np
 
+from ._camera import check_intrinsics
+
 INTRINSICS_FILE = "intrinsics.json"
 TIMESTAMPS_FILE = "timestamps.txt"
 FLOOR_NORMAL_FILE = "floor_normal_camera.npy"
@@ -123,15 +125,6 @@ def check_frame(
     return ""
 
 
-def _check_intrinsics(value, where: str) -> np.ndarray:
-    k = np.asarray(value, dtype=np.float64).reshape(-1)
-    if k.shape != (4,) or not np.all(np.isfinite(k)) or k[0] <= 0 or k[1] <= 0:
-        raise ValueError(
-            f"{where}: intrinsics must be 4 finite numbers fx, fy, cx, cy with fx, fy > 0, got {value!r}"
-        )
-    return k.astype(np.float32)
-
-
 def _latest(previous: float | None, timestamp: float) -> float | None:
     """The latest timestamp so far: a frame is out of order when it is not after every earlier one."""
     if not np.isfinite(timestamp):
@@ -199,7 +192,7 @@ class FolderSource(_Base):
             raise FileNotFoundError(f"{intr_path}: missing (a recording folder needs its camera intrinsics)")
         try:
             meta = json.loads(intr_path.read_text())
-            self.intrinsics = _check_intrinsics(
+            self.intrinsics = check_intrinsics(
                 [meta["fx"], meta["fy"], meta["cx"], meta["cy"]], str(intr_path)
             )
             self.image_size = (int(meta["width"]), int(meta["height"]))
@@ -262,7 +255,7 @@ class NpzSource(_InMemory):
                     raise ValueError(f"{self.path}: key '{key}' missing (has {sorted(z.files)})")
             self.colour, self.depth = z["colour"], z["depth"]
             self.timestamps = np.asarray(z["timestamps"], np.float64).reshape(-1)
-            self.intrinsics = _check_intrinsics(z["intrinsics"], f"{self.path}: key 'intrinsics'")
+            self.intrinsics = check_intrinsics(z["intrinsics"], f"{self.path}: key 'intrinsics'")
             self.depth_scale = float(z["depth_scale"]) if "depth_scale" in z.files else 0.001
             if "floor_normal_camera" in z.files:
                 self.floor_normals = z["floor_normal_camera"].astype(np.float32)
@@ -297,7 +290,7 @@ class ArraySource(_InMemory):
     ):
         self.colour, self.depth = colour, depth
         self.timestamps = np.asarray(timestamps, np.float64).reshape(-1)
-        self.intrinsics = _check_intrinsics(intrinsics, "ArraySource")
+        self.intrinsics = check_intrinsics(intrinsics, "ArraySource")
         self.depth_scale = float(depth_scale)
         self.floor_normals = (
             None if floor_normal_camera is None else np.asarray(floor_normal_camera, np.float32)
@@ -310,10 +303,14 @@ def _import_realsense():
     try:
         import pyrealsense2 as rs
     except ImportError as err:
+        if "libusb" in str(err):
+            raise ImportError(
+                "pyrealsense2 is installed but cannot load librealsense: install the system's libusb-1.0 "
+                "(Debian/Ubuntu: apt-get install libusb-1.0-0; macOS: brew install libusb)"
+            ) from None
         raise ImportError(
-            "reading RealSense recordings needs pyrealsense2: pip install 'llt-jax[realsense]' "
-            f"(and the system's libusb-1.0): {err}"
-        ) from err
+            f"reading RealSense recordings needs pyrealsense2: pip install 'llt-jax[realsense]' ({err})"
+        ) from None
     return rs
 
 
@@ -340,7 +337,7 @@ class _RealSenseBase(_Base):
         k = colour_profile.get_intrinsics()
         # depth is re-projected into the colour camera (rs.align) unless the two are one camera already
         self._align = None if _same_camera(rs, depth_profile, colour_profile) else rs.align(rs.stream.color)
-        self.intrinsics = _check_intrinsics([k.fx, k.fy, k.ppx, k.ppy], "RealSense colour stream")
+        self.intrinsics = check_intrinsics([k.fx, k.fy, k.ppx, k.ppy], "RealSense colour stream")
         self.image_size = (int(k.width), int(k.height))
         self._colour_format = colour_profile.format()
         depth_sensor = self._profile.get_device().first_depth_sensor()
@@ -402,7 +399,7 @@ class RealSenseBagSource(_Base):
             found[rs.stream.color],
         )
         k = self._colour_profile.get_intrinsics()
-        self.intrinsics = _check_intrinsics([k.fx, k.fy, k.ppx, k.ppy], f"{self.path}: colour stream")
+        self.intrinsics = check_intrinsics([k.fx, k.fy, k.ppx, k.ppy], f"{self.path}: colour stream")
         self.image_size = (int(k.width), int(k.height))
         kd = self._depth_profile.get_intrinsics()
         self._depth_intrinsics = np.array([kd.fx, kd.fy, kd.ppx, kd.ppy], np.float64)
@@ -584,7 +581,7 @@ class RecordingWriter:
         colour_format: str = ".png",
     ):
         self.path = pathlib.Path(path)
-        self.intrinsics = _check_intrinsics(intrinsics, f"{self.path}: intrinsics")
+        self.intrinsics = check_intrinsics(intrinsics, f"{self.path}: intrinsics")
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.depth_scale = float(depth_scale)
         if colour_format not in (".png", ".jpg"):

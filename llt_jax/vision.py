@@ -29,40 +29,8 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
+from ._markers import DEFAULT_COLOURS, MarkerColour
 from ._recording import Frame
-
-FEET = ("left", "right")
-MARKERS = ("toe", "lateral", "heel")
-
-
-@dataclasses.dataclass(frozen=True)
-class MarkerColour:
-    """One marker's paint and its HSV threshold (OpenCV units: hue in [0, 180), saturation/value 0-255).
-
-    A pixel belongs to the marker when its hue is within `hue_tol` of `hue` (circularly), its saturation
-    is at least `s_min` and its value at least `v_min`. `saturation` and `value` describe the paint
-    itself (used by the renderer)."""
-
-    name: str
-    hue: float
-    hue_tol: float = 9.0
-    s_min: float = 150.0
-    v_min: float = 70.0
-    saturation: float = 235.0
-    value: float = 235.0
-
-
-DEFAULT_COLOURS: tuple[MarkerColour, ...] = (
-    # left shoe: toe, lateral, heel; right shoe: toe, lateral, heel. Hues 30 units (60 degrees) apart,
-    # so every marker has its own colour and left and right never share one.
-    MarkerColour("left toe: red", 0.0),
-    MarkerColour("left lateral: green", 60.0),
-    MarkerColour("left heel: blue", 120.0),
-    MarkerColour("right toe: yellow", 30.0),
-    MarkerColour("right lateral: cyan", 90.0),
-    MarkerColour("right heel: magenta", 150.0),
-)
-"""The documented default colour set (docs/vision.md), in (foot, marker) order."""
 
 
 @dataclasses.dataclass(frozen=True)

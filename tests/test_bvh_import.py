@@ -1,4 +1,4 @@
-"""BVH clips into sessions (training/bvh_import.py): round trips through the writer in several dialects,
+"""BVH clips into sessions (training/data/bvh_import.py): round trips through the writer in several dialects,
 joint-name conventions, units and axes, resampling, segment classes, the command, and the real clips.
 
 The round trips use a procedural walk built here from closed-form joint angles (a straight stretch, a
@@ -17,7 +17,8 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from kinematics import BvhSkeleton, matrix_from_euler, read_bvh, write_bvh
 from llt_jax import integrate_labels, labels_from_trajectory
-from training.bvh_import import (
+from training.app.cli import main
+from training.data.bvh_import import (
     STAND,
     STRAIGHT,
     TURN_LEFT,
@@ -34,8 +35,7 @@ from training.bvh_import import (
     side_and_base,
     slerp,
 )
-from training.cli import main
-from training.session import load_session
+from training.data.session import load_session
 
 DURATION = 4.0  # s; four whole strides at STRIDE_HZ, so the sway averages out
 STRIDE_HZ = 1.0
@@ -584,7 +584,7 @@ def simulated_walk_bvh(path, motion, unit=0.01, order="ZXY"):
 
 
 def test_simulated_walk_round_trip_gives_its_waist_feet_and_labels_back(tmp_path):
-    from training.simulator import simulate_motion
+    from training.sim.simulator import simulate_motion
 
     motion = simulate_motion(np.random.default_rng(11), minutes=0.2, fps=100.0)
     path = simulated_walk_bvh(tmp_path / "sim.bvh", motion)

@@ -1,10 +1,10 @@
-"""The real-data split of bandai-walk (training/split.py): deterministic, stratified, documented."""
+"""The real-data split of bandai-walk (training/data/split.py): deterministic, stratified, documented."""
 
 from __future__ import annotations
 
 import pytest
 
-from training.split import CONTENTS, STYLES, parse_clip_name, split_clips, split_of, split_table
+from training.data.split import CONTENTS, STYLES, parse_clip_name, split_clips, split_of, split_table
 
 
 def test_rule_is_every_fifth_clip_of_each_cell():

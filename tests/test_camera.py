@@ -9,8 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from training import camera as cam
-from training import simulator as sim
+import llt_jax as L
+from training.sim import observe as cam
+from training.sim import simulator as sim
 
 
 def _standing(n: int = 4, foot_x: float = 0.08, legs: bool = True) -> SimpleNamespace:
@@ -38,9 +39,9 @@ def walk() -> sim.Motion:
 
 
 def test_mount_axes_follow_opencv():
-    landscape = cam.mount_transform(pitch_down_deg=85.0, forward=0.18, roll_deg=0.0)[:3, :3]
+    landscape = L.mount_transform(pitch_down_deg=85.0, forward=0.18, roll_deg=0.0)[:3, :3]
     np.testing.assert_allclose(landscape[:, 0], [0.0, -1.0, 0.0], atol=1e-12)  # image x = wearer's right
-    T = cam.mount_transform(pitch_down_deg=85.0, forward=0.18)  # the default: on its side
+    T = L.mount_transform(pitch_down_deg=85.0, forward=0.18)  # the default: on its side
     R = T[:3, :3]
     np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
     assert np.isclose(np.linalg.det(R), 1.0)
@@ -54,7 +55,7 @@ def test_mount_axes_follow_opencv():
 
 
 def test_default_rig_is_d435_like():
-    rig = cam.CameraRig.default()
+    rig = L.CameraRig.default()
     fx, fy, cx, cy = rig.intrinsics
     w, h = rig.image_size
     assert (w, h) == (640, 480) and (cx, cy) == (320.0, 240.0)
@@ -67,7 +68,7 @@ def test_default_rig_is_d435_like():
 
 
 def test_sample_rig_jitters_within_a_few_degrees_and_centimetres():
-    base = cam.CameraRig.default()
+    base = L.CameraRig.default()
     rigs = [cam.sample_rig(np.random.default_rng(i)) for i in range(20)]
     again = cam.sample_rig(np.random.default_rng(3))
     np.testing.assert_array_equal(rigs[3].T_waist_camera, again.T_waist_camera)
@@ -87,16 +88,16 @@ def test_sample_rig_jitters_within_a_few_degrees_and_centimetres():
 
 
 def test_template_layout_and_mirror():
-    t = cam.shoe_template(foot_length=0.27, ankle_height=0.1)
+    t = L.shoe_template(foot_length=0.27, ankle_height=0.1)
     assert t.shape == (2, 3, 3)
     np.testing.assert_allclose(t[1], t[0] * [1, -1, 1])  # right = left mirrored in y
     for f, side in ((0, 1.0), (1, -1.0)):
-        assert t[f, cam.TOE, 0] > t[f, cam.LATERAL, 0] > 0 > t[f, cam.HEEL, 0]  # toe front, heel back
-        assert side * t[f, cam.LATERAL, 1] > 0.03  # lateral = outer side
+        assert t[f, L.TOE, 0] > t[f, L.LATERAL, 0] > 0 > t[f, L.HEEL, 0]  # toe front, heel back
+        assert side * t[f, L.LATERAL, 1] > 0.03  # lateral = outer side
         assert np.all(t[f, :, 2] > -0.1) and np.all(t[f, :, 2] < 0.0)  # on the shoe, above the floor
-    jittered = cam.shoe_template(0.27, 0.1, np.random.default_rng(0), jitter=0.004)
+    jittered = L.shoe_template(0.27, 0.1, np.random.default_rng(0), jitter=0.004)
     assert 0 < np.abs(jittered - t).max() <= 0.004
-    n = cam.marker_normals()
+    n = L.marker_normals()
     np.testing.assert_allclose(np.linalg.norm(n, axis=-1), 1.0)
 
 
@@ -104,42 +105,42 @@ def test_standing_feet_toe_and_lateral_markers_seen_heel_hidden_by_the_shank():
     m = _standing()
     obs = cam.observe(
         m,
-        cam.shoe_template(),
-        cam.CameraRig.default(),
+        L.shoe_template(),
+        L.CameraRig.default(),
         np.random.default_rng(0),
         cam.ObservationNoise.ideal(),
     )
-    assert obs.marker_visible[:, :, cam.TOE].all() and obs.marker_visible[:, :, cam.LATERAL].all()
-    assert not obs.marker_visible[:, :, cam.HEEL].any()  # behind the shank, as in the paper (section 6)
+    assert obs.marker_visible[:, :, L.TOE].all() and obs.marker_visible[:, :, L.LATERAL].all()
+    assert not obs.marker_visible[:, :, L.HEEL].any()  # behind the shank, as in the paper (section 6)
     no_legs = cam.observe(
         _standing(legs=False),
-        cam.shoe_template(),
-        cam.CameraRig.default(),
+        L.shoe_template(),
+        L.CameraRig.default(),
         np.random.default_rng(0),
         cam.ObservationNoise.ideal(),
     )
-    assert no_legs.marker_visible[:, :, cam.HEEL].all()  # the leg was the only reason
+    assert no_legs.marker_visible[:, :, L.HEEL].all()  # the leg was the only reason
 
 
 def test_marker_behind_the_other_leg_is_invisible():
     """Swing the left shank across the line of sight to the right toe marker: that marker disappears."""
-    rig = cam.CameraRig.default()
-    template = cam.shoe_template()
+    rig = L.CameraRig.default()
+    template = L.shoe_template()
     m = _standing()
     ideal = cam.ObservationNoise.ideal()
     before = cam.observe(m, template, rig, np.random.default_rng(0), ideal)
-    assert before.marker_visible[:, 1, cam.TOE].all()
+    assert before.marker_visible[:, 1, L.TOE].all()
     T_world_camera = m.T_world_waist[0] @ rig.T_waist_camera
     camera = T_world_camera[:3, 3]
-    toe = m.T_world_foot[0, 1, :3, :3] @ template[1, cam.TOE] + m.T_world_foot[0, 1, :3, 3]
+    toe = m.T_world_foot[0, 1, :3, :3] @ template[1, L.TOE] + m.T_world_foot[0, 1, :3, 3]
     # Knee and ankle of the left leg placed on the sight line at 40 % and 70 % of the way down.
     blocked = SimpleNamespace(**vars(m))
     blocked.legs_world = m.legs_world.copy()
     blocked.legs_world[:, 0, 1] = camera + 0.4 * (toe - camera) + [0.0, 0.0, 0.0]
     blocked.legs_world[:, 0, 2] = camera + 0.7 * (toe - camera)
     after = cam.observe(blocked, template, rig, np.random.default_rng(0), ideal)
-    assert not after.marker_visible[:, 1, cam.TOE].any()
-    assert not after.in_view[:, 1, cam.TOE].any()
+    assert not after.marker_visible[:, 1, L.TOE].any()
+    assert not after.in_view[:, 1, L.TOE].any()
     occluded = cam.leg_occlusion(
         before.markers_ideal.astype(np.float64), np.zeros((4, 2, 3, 3)) + [0.0, 0.0, -5.0], 0.06, 0.045
     )
@@ -147,8 +148,8 @@ def test_marker_behind_the_other_leg_is_invisible():
 
 
 def test_facing_depth_and_image_bounds():
-    rig = cam.CameraRig.default()
-    template = cam.shoe_template()
+    rig = L.CameraRig.default()
+    template = L.shoe_template()
     ideal = cam.ObservationNoise.ideal()
     m = _standing(legs=False)
     flipped = SimpleNamespace(**vars(m))
@@ -171,7 +172,7 @@ def test_facing_depth_and_image_bounds():
 
 def test_visible_markers_are_in_image_and_depth_range(walk):
     rig = cam.sample_rig(np.random.default_rng(1))
-    template = cam.shoe_template(walk.subject["foot_length"], walk.subject["ankle_height"])
+    template = L.shoe_template(walk.subject["foot_length"], walk.subject["ankle_height"])
     obs = cam.observe(walk, template, rig, np.random.default_rng(1))
     vis = obs.marker_visible
     assert vis.dtype == bool and vis.shape == (walk.T_world_waist.shape[0], 2, 3)
@@ -188,8 +189,8 @@ def test_visible_markers_are_in_image_and_depth_range(walk):
 
 
 def test_random_losses_dropouts_and_bursts(walk):
-    rig = cam.CameraRig.default()
-    template = cam.shoe_template(walk.subject["foot_length"], walk.subject["ankle_height"])
+    rig = L.CameraRig.default()
+    template = L.shoe_template(walk.subject["foot_length"], walk.subject["ankle_height"])
     lossy = cam.ObservationNoise(dropout=0.1, burst_rate_hz=1.0, burst_mean_frames=6.0, blur_max_drop=0.0)
     obs = cam.observe(walk, template, rig, np.random.default_rng(5), lossy)
     lost = obs.in_view & ~obs.marker_visible
@@ -204,7 +205,7 @@ def test_random_losses_dropouts_and_bursts(walk):
 
 
 def test_depth_noise_grows_with_the_square_of_depth():
-    rig = cam.CameraRig.default()
+    rig = L.CameraRig.default()
     noise = cam.ObservationNoise(
         dropout=0,
         burst_rate_hz=0,
@@ -229,12 +230,12 @@ def test_depth_noise_grows_with_the_square_of_depth():
 
 
 def test_floor_normal_is_world_up_in_the_camera_frame(walk):
-    rig = cam.CameraRig.default()
-    obs = cam.observe(walk, cam.shoe_template(), rig, np.random.default_rng(0), cam.ObservationNoise.ideal())
+    rig = L.CameraRig.default()
+    obs = cam.observe(walk, L.shoe_template(), rig, np.random.default_rng(0), cam.ObservationNoise.ideal())
     R_world_camera = (walk.T_world_waist @ rig.T_waist_camera)[:, :3, :3]
     up = np.einsum("tji,j->ti", R_world_camera, [0.0, 0.0, 1.0])
     np.testing.assert_allclose(obs.floor_normal_camera, up, atol=1e-6)
-    noisy = cam.observe(walk, cam.shoe_template(), rig, np.random.default_rng(0))
+    noisy = cam.observe(walk, L.shoe_template(), rig, np.random.default_rng(0))
     np.testing.assert_allclose(np.linalg.norm(noisy.floor_normal_camera, axis=-1), 1.0, atol=1e-6)
     angle = np.degrees(np.arccos(np.clip(np.sum(noisy.floor_normal_camera * up, -1), -1, 1)))
     assert 0.01 < np.median(angle) < 2.0
@@ -257,7 +258,7 @@ def test_observe_rejects_bad_shapes():
     m = _standing()
     m.T_world_foot = m.T_world_foot[:, :1]
     with pytest.raises(ValueError, match="T_world_foot"):
-        cam.observe(m, cam.shoe_template(), cam.CameraRig.default(), np.random.default_rng(0))
+        cam.observe(m, L.shoe_template(), L.CameraRig.default(), np.random.default_rng(0))
 
 
 def test_fitting_the_observed_markers_recovers_the_true_feet():

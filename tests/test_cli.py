@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from training import cli
+from training.app import cli
 
 
 def test_version_and_help(capsys):
@@ -23,7 +23,7 @@ def test_version_and_help(capsys):
 
 def test_console_script_is_installed():
     done = subprocess.run(
-        [sys.executable, "-m", "training.cli", "--help"], capture_output=True, text=True, check=True
+        [sys.executable, "-m", "training.app.cli", "--help"], capture_output=True, text=True, check=True
     )
     assert "usage: llt" in done.stdout
 

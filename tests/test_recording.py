@@ -206,8 +206,23 @@ def _write_realsense(rs, path, colour, depth, t_ms):
     del recorder  # the recorder writes its file when released
 
 
+def _realsense_or_skip():
+    """pyrealsense2, or a skip that says why: `importorskip` skips only a missing module, and pyrealsense2
+    also fails to import where the system lacks librealsense's libusb-1.0 (`.ci/run` installs it)."""
+    try:
+        import pyrealsense2 as rs
+    except ImportError as err:
+        missing = "libusb" in str(err)
+        pytest.skip(
+            "pyrealsense2 cannot load: the system's libusb-1.0 is missing (apt-get install libusb-1.0-0)"
+            if missing
+            else f"the 'realsense' extra (pyrealsense2) is not installed: {err}"
+        )
+    return rs
+
+
 def test_realsense_recording(tmp_path):
-    rs = pytest.importorskip("pyrealsense2", reason="the 'realsense' extra (pyrealsense2) is not installed")
+    rs = _realsense_or_skip()
     n, h, w = 6, 24, 32
     colour, depth, _ = _frames(n=n, h=h, w=w)
     depth[:] = (1000 + 10 * np.arange(n))[:, None, None]  # each frame's depth names it

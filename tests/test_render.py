@@ -1,15 +1,16 @@
-"""Synthetic RGB-D rendering (training.render) and the `llt render` / `llt markers` round trip."""
+"""Synthetic RGB-D rendering (training.sim.render) and the `llt render` / `llt markers` round trip."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+import llt_jax as L
 from llt_jax import vision
 from llt_jax._recording import ArraySource, open_recording
-from training.cli import main
-from training.render import RenderConfig, camera_geometry, demo_session, render_frames, render_session
-from training.session import load_session, save_session
+from training.app.cli import main
+from training.data.session import load_session, save_session
+from training.sim.render import RenderConfig, camera_geometry, demo_session, render_frames, render_session
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +49,7 @@ def test_images_and_ground_truth(session, rendered):
         hsv = vision.cv2.cvtColor(
             rendered["colour"][t, v - 3 : v + 4, u - 3 : u + 4], vision.cv2.COLOR_RGB2HSV
         )
-        want = vision.DEFAULT_COLOURS[3 * f + k].hue
+        want = L.DEFAULT_COLOURS[3 * f + k].hue
         off = np.abs((hsv[..., 0].astype(float) - want + 90) % 180 - 90)
         assert (off[hsv[..., 1] > 120] < 6).any(), (t, f, k, want)
         seen += 1

@@ -9,10 +9,10 @@ import zipfile
 import numpy as np
 import pytest
 
-from training import camera as cam
-from training import session as ses
-from training import simulator as sim
-from training.cli import main
+import llt_jax as L
+from training.app.cli import main
+from training.data import session as ses
+from training.sim import simulator as sim
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +32,7 @@ def test_round_trip_and_deterministic_bytes(tmp_path, session):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.npz", "t.npz"]  # no temporary files left
     assert str(loaded["label_heading"]) == "raw"
     source = json.loads(str(loaded["source"]))
-    assert source["generator"] == "training.simulator" and source["smoothing_window"] == 0
+    assert source["generator"] == "training.sim.simulator" and source["smoothing_window"] == 0
     subject = json.loads(str(loaded["subject"]))
     assert {"leg_length", "hip_width", "foot_length", "shoe_size_eu"} <= set(subject)
 
@@ -115,13 +115,13 @@ def test_build_session_from_any_motion():
         fps=25.0,
         subject={"leg_length": 0.8, "source": "hand-made"},
     )
-    rig = cam.CameraRig.default()
-    s = ses.build_session(motion, rig, cam.shoe_template(), np.random.default_rng(0), source={"bvh": "x.bvh"})
+    rig = L.CameraRig.default()
+    s = ses.build_session(motion, rig, L.shoe_template(), np.random.default_rng(0), source={"bvh": "x.bvh"})
     ses.validate_session(s)
     assert "legs_world" not in s
     np.testing.assert_allclose(s["labels"][:-1], np.tile([1.0, 0.0, 0.0], (n - 1, 1)), atol=1e-5)
     smoothed = ses.build_session(
-        motion, rig, cam.shoe_template(), np.random.default_rng(0), smoothing_window=28
+        motion, rig, L.shoe_template(), np.random.default_rng(0), smoothing_window=28
     )
     assert str(smoothed["label_heading"]) == "smoothed"
     assert json.loads(str(smoothed["source"]))["smoothing_window"] == 28

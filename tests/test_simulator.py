@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from llt_jax import integrate_labels
-from training import simulator as sim
-from training.session import load_session, save_session
+from training.data.session import load_session, save_session
+from training.sim import simulator as sim
 
 FPS = 25.0
 

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 import kinematics as kin
-from training.cli import main
-from training.session import save_session
-from training.simulator import simulate_session
-from training.stream import SCHEMA, parse_stream_url
+from training.app.cli import main
+from training.app.stream import SCHEMA, parse_stream_url
+from training.data.session import save_session
+from training.sim.simulator import simulate_session
 
 
 @pytest.fixture(scope="module")
@@ -119,7 +119,7 @@ def test_stream_and_batch_runs_agree(tmp_path, session_file):
 
 def test_track_rendered_recording(tmp_path, capsys):
     from llt_jax._recording import write_recording
-    from training.render import RenderConfig, demo_session, render_session
+    from training.sim.render import RenderConfig, demo_session, render_session
 
     s = demo_session(n_frames=70)  # stands for 1 s, then walks
     r = render_session(s, RenderConfig(exposure_s=0.0))
@@ -170,7 +170,7 @@ def test_bad_inputs_are_named(tmp_path, session_file, capsys):
 
 
 def test_quick_demo_writes_the_report(tmp_path, capsys):
-    from training.simulator import QUICK_PLAN
+    from training.sim.simulator import QUICK_PLAN
 
     assert main(["demo", "--quick", "--out", str(tmp_path), "--workers", "2"]) == 0
     assert "report:" in capsys.readouterr().out
@@ -186,8 +186,8 @@ def test_quick_demo_writes_the_report(tmp_path, capsys):
 
 
 def test_mount_option_is_checked():
-    from training.camera import mount_transform
-    from training.commands.track import _mount
+    from llt_jax import mount_transform
+    from training.app.commands.track import _mount
 
     np.testing.assert_allclose(_mount("80,0.15"), mount_transform(80.0, 0.15, roll_deg=-90.0), atol=1e-6)
     np.testing.assert_allclose(_mount("80,0.15,0"), mount_transform(80.0, 0.15, roll_deg=0.0), atol=1e-6)
@@ -201,8 +201,8 @@ def test_mount_option_is_checked():
 
 def test_camera_panel_turns_forward_up():
     """A camera on its side records forward along image x; the video's panel turns it so forward is up."""
-    from training import video
-    from training.camera import CameraRig
+    from llt_jax import CameraRig
+    from training.app import video
 
     rig = CameraRig.default()
     T_camera_waist = np.linalg.inv(rig.T_waist_camera)

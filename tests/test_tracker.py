@@ -11,7 +11,7 @@ import pytest
 
 import kinematics as kin
 import llt_jax as L
-from training.simulator import simulate_session
+from training.sim.simulator import simulate_session
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +74,7 @@ def test_stream_equals_batch_and_compiles_once(session, tracker):
     np.testing.assert_array_equal(stream.fit_kind, batch.fit_kind)
     assert int(state.frames) == len(times)
     # the estimate is the shipped model's on the same windows as the offline evaluation's (causal part)
-    from training.evaluate import predict_session
+    from training.learn.evaluate import predict_session
 
     apply_fn, params, config = L.load_model()
     offline = predict_session(apply_fn, params, config, session)
@@ -215,7 +215,7 @@ def test_streaming_tracker_wrapper_and_errors(session, tracker):
 _COMPILE_COUNT = """
 import jax, numpy as np
 import llt_jax as L
-from training.simulator import simulate_session
+from training.sim.simulator import simulate_session
 compiles = []
 jax.monitoring.register_event_duration_secs_listener(
     lambda e, d, **k: compiles.append(e) if "backend_compile" in e else None

@@ -23,8 +23,8 @@ import pytest
 from test_train_data import synthetic_session
 
 from llt_jax import LLTConfig, load_model
-from training.train import TrainConfig, train
-from training.windows import AugmentConfig, frames_from_sessions
+from training.data.windows import AugmentConfig, frames_from_sessions
+from training.learn.train import TrainConfig, train
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 TINY = LLTConfig(window=10, d_foot=8, foot_layers=1, fusion_layers=1, heads=2, mlp_hidden=8)
@@ -143,8 +143,8 @@ def test_two_devices_give_the_same_result_as_one(frames, tmp_path):
 
 @pytest.fixture(scope="module")
 def session_dir(tmp_path_factory):
-    from training.session import save_session
-    from training.simulator import simulate_session
+    from training.data.session import save_session
+    from training.sim.simulator import simulate_session
 
     d = tmp_path_factory.mktemp("sessions")
     for i in range(3):
@@ -169,7 +169,7 @@ def _env(devices: int) -> dict[str, str]:
 
 def _llt(args, devices=1, **kw):
     return subprocess.Popen(
-        [sys.executable, "-m", "training.cli", "train", "--no-progress", *args],
+        [sys.executable, "-m", "training.app.cli", "train", "--no-progress", *args],
         cwd=REPO,
         env=_env(devices),
         stdout=subprocess.PIPE,
@@ -245,7 +245,7 @@ def tiny_checkpoint(frames, tmp_path_factory):
 
 
 def test_llt_evaluate_writes_the_issue_keys_and_plots(tiny_checkpoint, session_dir, tmp_path):
-    from training.cli import main
+    from training.app.cli import main
 
     report_path = tmp_path / "report.json"
     rc = main(
@@ -303,7 +303,7 @@ def test_runs_from_before_frame_differences_resume_with_them_off(tmp_path):
     import dataclasses
 
     from llt_jax import LLTConfig
-    from training.train import TrainConfig, _check_same_config
+    from training.learn.train import TrainConfig, _check_same_config
 
     config = TrainConfig()
     old = json.loads(LLTConfig(frame_differences=False).to_json())

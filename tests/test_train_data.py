@@ -12,8 +12,15 @@ import numpy as np
 import pytest
 
 import llt_jax
-from training.losses import drift_loss, llt_loss
-from training.windows import AugmentConfig, augment, features_of, frames_from_sessions, gather, window_starts
+from training.data.windows import (
+    AugmentConfig,
+    augment,
+    features_of,
+    frames_from_sessions,
+    gather,
+    window_starts,
+)
+from training.learn.losses import drift_loss, llt_loss
 
 # Jitted once per signature: eager dispatch of the many small ops is far slower than compiling.
 llt_loss = jax.jit(llt_loss, static_argnums=(4, 5, 6))

@@ -19,7 +19,7 @@ import numpy as np
 
 import kinematics as kin
 import llt_jax as L
-from training.session import json_safe
+from training.data.session import json_safe
 
 
 def skeleton_of(session: Mapping[str, np.ndarray]) -> kin.Skeleton:
@@ -75,7 +75,7 @@ def has_truth(session: Mapping[str, np.ndarray]) -> bool:
 def scored_predictions(session: Mapping[str, np.ndarray], result: Mapping[str, np.ndarray]) -> np.ndarray:
     """(T, 3) labels as the tracker integrated them: its turn is omega * dt (theta scaled by the real time
     step), which equals the model's theta wherever no frame was dropped."""
-    from training.evaluate import session_dt
+    from training.learn.evaluate import session_dt
 
     pred = np.array(result["labels"], np.float64)
     pred[:, 2] = np.asarray(result["angular_speed"], np.float64) * session_dt(dict(session))
@@ -84,7 +84,7 @@ def scored_predictions(session: Mapping[str, np.ndarray], result: Mapping[str, n
 
 def evaluation(session: Mapping[str, np.ndarray], result: Mapping[str, np.ndarray]) -> dict[str, Any]:
     """DESIGN.md's figures of the tracker's estimates against the session's labels."""
-    from training.evaluate import PAPER, session_dt
+    from training.learn.evaluate import PAPER, session_dt
 
     dt = session_dt(dict(session))
     pred = scored_predictions(session, result)
@@ -141,7 +141,7 @@ def write_track(
         out / "avatar.bvh", skeleton, result["q"], result["T_world_waist"], fps
     )
     if has_truth(session):
-        from training.evaluate import plot_report
+        from training.learn.evaluate import plot_report
 
         report = evaluation(session, result)
         write_json(out / "evaluation.json", report)
@@ -169,7 +169,7 @@ def write_video(
     """track.mp4: camera view with markers and foot axes | third-person avatar | dashboard."""
     from tqdm.auto import tqdm
 
-    from training import video as V
+    from training.app import video as V
 
     n = len(result["time"])
     fps = float(session["fps"])

@@ -17,7 +17,7 @@ Steps (docs/bvh.md explains each choice):
    that makes x point at the toe joint and z up while the foot is flat on the floor (found on the stance
    frames). The world is re-anchored: origin on the floor under the waist at frame 0, x its heading.
 6. Segment classes from the heading curve (stand, straight, turn left, turn right, other), not the name.
-7. `build_session` (training/session.py) puts the same waist camera and markers on it as the simulator.
+7. `build_session` (training/data/session.py) puts the same waist camera and markers on it as the simulator.
 
 Batching: numpy on the host, vectorised over frames; one clip at a time.
 """
@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from kinematics import BvhClip, BvhSkeleton, bvh_forward_kinematics, bvh_local_poses, read_bvh
+from kinematics.geometry_np import make_transform, matrix_from_quat, quat_from_matrix, slerp
 
 ROLES = ("pelvis", "hip_l", "knee_l", "ankle_l", "toe_l", "hip_r", "knee_r", "ankle_r", "toe_r")
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254}
@@ -189,62 +190,6 @@ def _leg_chain(
 
 
 # ------------------------------------------------------------------------------------------ rotations
-
-
-def quat_from_matrix(R: np.ndarray) -> np.ndarray:
-    """Unit quaternions (..., 4) wxyz of rotation matrices (..., 3, 3) (Shepperd's method, w >= 0)."""
-    R = np.asarray(R, dtype=np.float64)
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    trace = m00 + m11 + m22
-    cand = np.stack([trace, m00, m11, m22], axis=-1)
-    k = np.argmax(cand, axis=-1)
-    q = np.empty(R.shape[:-2] + (4,))
-    # Each branch divides by its largest component, so none divides by a small number.
-    w = np.sqrt(np.maximum(1.0 + trace, 0.0)) * 0.5
-    x = np.sqrt(np.maximum(1.0 + m00 - m11 - m22, 0.0)) * 0.5
-    y = np.sqrt(np.maximum(1.0 - m00 + m11 - m22, 0.0)) * 0.5
-    z = np.sqrt(np.maximum(1.0 - m00 - m11 + m22, 0.0)) * 0.5
-    r21, r12 = R[..., 2, 1], R[..., 1, 2]
-    r02, r20 = R[..., 0, 2], R[..., 2, 0]
-    r10, r01 = R[..., 1, 0], R[..., 0, 1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        b0 = np.stack([w, (r21 - r12) / (4 * w), (r02 - r20) / (4 * w), (r10 - r01) / (4 * w)], -1)
-        b1 = np.stack([(r21 - r12) / (4 * x), x, (r01 + r10) / (4 * x), (r02 + r20) / (4 * x)], -1)
-        b2 = np.stack([(r02 - r20) / (4 * y), (r01 + r10) / (4 * y), y, (r12 + r21) / (4 * y)], -1)
-        b3 = np.stack([(r10 - r01) / (4 * z), (r02 + r20) / (4 * z), (r12 + r21) / (4 * z), z], -1)
-    q = np.select([k[..., None] == i for i in range(4)], [b0, b1, b2, b3])
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    return np.where(q[..., :1] < 0, -q, q)
-
-
-def matrix_from_quat(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) of quaternions (..., 4) wxyz (normalised first)."""
-    q = np.asarray(q, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
-
-
-def slerp(q0: np.ndarray, q1: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Spherical interpolation of unit quaternions (..., 4) by weights (...) in [0, 1], shortest arc."""
-    dot = np.sum(q0 * q1, axis=-1)
-    q1 = np.where(dot[..., None] < 0, -q1, q1)
-    dot = np.abs(dot)
-    theta = np.arccos(np.clip(dot, -1.0, 1.0))
-    sin_t = np.sin(theta)
-    small = sin_t < 1e-9
-    safe = np.where(small, 1.0, sin_t)
-    a = np.where(small, 1.0 - w, np.sin((1.0 - w) * theta) / safe)
-    b = np.where(small, w, np.sin(w * theta) / safe)
-    q = a[..., None] * q0 + b[..., None] * q1
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
 def resample_times(n_frames: int, file_fps: float, fps: float) -> np.ndarray:
@@ -549,14 +494,14 @@ def motion_from_clip(
     def anchor(p: np.ndarray) -> np.ndarray:
         return np.einsum("ij,...j->...i", A, p - o)
 
-    T_world_waist = _transform(A @ R_waist, anchor(p_pelvis))
-    T_world_foot = _transform(np.einsum("ij,tfjk->tfik", A, R_foot), anchor(ankle))
+    T_world_waist = make_transform(A @ R_waist, anchor(p_pelvis))
+    T_world_foot = make_transform(np.einsum("ij,tfjk->tfik", A, R_foot), anchor(ankle))
     legs_world = np.stack([anchor(hip), anchor(knee), anchor(ankle)], axis=2)
     toes_world = anchor(toe)
     segment = segment_classes(T_world_waist, fps)
 
     # Subject: segment lengths in metres; ankle height on flat stance. The skeleton's toe joint does not
-    # give the shoe's length, so it follows from the leg as in the simulator (training/simulator.py,
+    # give the shoe's length, so it follows from the leg as in the simulator (training/sim/simulator.py,
     # sample_subject: hip-to-ankle 0.475 x height, shoe = 0.152 x height + 1.5 cm).
     leg_length = float((thigh + shank) * scale)
     ankle_height = float(np.median(np.percentile(ankle[..., 2], 10, axis=0)))
@@ -592,14 +537,6 @@ def motion_from_clip(
     )
 
 
-def _transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    T = np.zeros(R.shape[:-2] + (4, 4))
-    T[..., :3, :3] = R
-    T[..., :3, 3] = t
-    T[..., 3, 3] = 1.0
-    return T
-
-
 def clip_seed(seed: int, name: str) -> np.random.Generator:
     """The random stream of one clip: from the run's seed and the file name, so order does not matter."""
     return np.random.default_rng([int(seed), zlib.crc32(name.encode("utf-8"))])
@@ -620,10 +557,11 @@ def session_from_bvh(
 
     The rig (`sample_rig`) and the shoe template (`shoe_template`, sized from the skeleton) are drawn from
     `clip_seed(seed, file name)`; pass `rig` to fix the camera. Returns the session dict (validated,
-    format 1; `training.session.save_session` writes it) and the motion.
+    format 1; `training.data.session.save_session` writes it) and the motion.
     """
-    from training.camera import sample_rig, shoe_template
-    from training.session import build_session, validate_session
+    from llt_jax._markers import shoe_template
+    from training.data.session import build_session, validate_session
+    from training.sim.observe import sample_rig
 
     path = pathlib.Path(path)
     clip = read_bvh(path)
@@ -654,7 +592,7 @@ class ImportReport:
     seconds: float = 0.0
 
     def summary(self) -> dict[str, Any]:
-        from training.session import SEGMENT_NAMES
+        from training.data.session import SEGMENT_NAMES
 
         per_class = {name: 0.0 for name in SEGMENT_NAMES}
         vis = np.zeros(2)
@@ -723,7 +661,7 @@ def _output_name(path: pathlib.Path, taken: set[str]) -> str:
 
 def _import_one(job: tuple[str, str, dict[str, Any]]) -> tuple[str, dict[str, Any] | None, str | None]:
     """Import one file (runs in a worker process too). Returns (file, clip info, None) or (file, None, why)."""
-    from training.session import save_session, session_stats
+    from training.data.session import save_session, session_stats
 
     src, out, options = job
     try:

@@ -62,7 +62,7 @@ def register(subparsers) -> argparse.ArgumentParser:
         "--split",
         choices=["all", "train", "test"],
         default="all",
-        help="bandai-walk only: import the train or test clips of the real-data split (training/split.py)",
+        help="bandai-walk only: import the train or test clips of the real-data split (training/data/split.py)",
     )
     parser.add_argument("--workers", type=int, default=1, help="processes to import with (default: 1)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -100,8 +100,8 @@ def parse_joint_map(text: str | None) -> dict[str, str] | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from training.bvh_import import collect_bvh_files, import_files
-    from training.split import split_of
+    from training.data.bvh_import import collect_bvh_files, import_files
+    from training.data.split import split_of
 
     if not args.fps > 0:
         raise ValueError(f"--fps must be positive, got {args.fps}")

@@ -44,7 +44,7 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from llt_jax import vision
-    from training.session import save_session
+    from training.data.session import save_session
 
     session, tracked, keep, gt, template = session_from_recording(args)
     n, fps = len(session["timestamps"]), float(session["fps"])
@@ -96,9 +96,9 @@ def session_from_recording(args: argparse.Namespace):
     from tqdm import tqdm
 
     from llt_jax import vision
+    from llt_jax._camera import mount_transform
     from llt_jax._recording import open_recording
-    from training.camera import mount_transform
-    from training.session import load_session
+    from training.data.session import load_session
 
     config = vision.TrackerConfig()
     if args.calibrate_colours > 0:

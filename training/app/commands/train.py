@@ -83,8 +83,8 @@ def run(args: argparse.Namespace) -> int:
         jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
 
     from llt_jax import LLTConfig
-    from training.train import PRESETS, plot_learning_curves, train
-    from training.windows import AugmentConfig, frames_from_sessions, load_sessions, split_by_session
+    from training.data.windows import AugmentConfig, frames_from_sessions, load_sessions, split_by_session
+    from training.learn.train import PRESETS, plot_learning_curves, train
 
     config = PRESETS[args.preset]
     overrides = {

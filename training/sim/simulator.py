@@ -1,7 +1,7 @@
 """How the body moves: a procedural walker with planned footsteps, heel-toe rocking feet and a swaying pelvis.
 
 Nothing here knows about the camera; the walker's output is a `Motion` (poses per frame), which
-`training.camera.observe` and `training.session.build_session` turn into what the waist camera sees.
+`training.sim.observe.observe` and `training.data.session.build_session` turn into what the waist camera sees.
 
 Pipeline (docs/simulator.md):
 1. `sample_subject(rng)`: body dimensions and gait style (a dict, stored in the session's `subject`).
@@ -901,10 +901,11 @@ def simulate_session(
     """One validated session dict (format 1): a sampled subject, shoe template and camera rig.
 
     The motion and the camera draw from separate child streams of `seed`, so changing the camera's
-    noise model leaves the walk unchanged. `noise` is a `training.camera.ObservationNoise` (default).
+    noise model leaves the walk unchanged. `noise` is a `training.sim.observe.ObservationNoise` (default).
     """
-    from training.camera import ObservationNoise, sample_rig, shoe_template
-    from training.session import build_session
+    from llt_jax._markers import shoe_template
+    from training.data.session import build_session
+    from training.sim.observe import ObservationNoise, sample_rig
 
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(int(seed))
     motion_ss, camera_ss = ss.spawn(2)
@@ -914,7 +915,7 @@ def simulate_session(
     rig = sample_rig(rng)
     noise = ObservationNoise() if noise is None else noise
     source = {
-        "generator": "training.simulator",
+        "generator": "training.sim.simulator",
         "simulator_version": SIMULATOR_VERSION,
         "entropy": str(ss.entropy),
         "spawn_key": list(ss.spawn_key),

@@ -1,6 +1,6 @@
 """The `llt` command line: a thin caller over the library.
 
-Each subcommand lives in its own module under `training/commands/` and exposes
+Each subcommand lives in its own module under `training/app/commands/` and exposes
 `register(subparsers) -> argparse.ArgumentParser` (which sets `func` on the parser with
 `set_defaults(func=...)`). Modules are discovered here, so adding a command touches no shared file.
 Commands import their heavy dependencies (JAX, OpenCV) inside `func`, so `llt --help` is fast.
@@ -14,7 +14,7 @@ import pkgutil
 import sys
 from importlib import metadata
 
-from training import commands as _commands
+from training.app import commands as _commands
 
 
 def _version() -> str:

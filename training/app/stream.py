@@ -21,7 +21,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from training.session import json_safe
+from training.data.session import json_safe
 
 SCHEMA = "llt-jax/avatar/1"
 MAX_DATAGRAM = 65000

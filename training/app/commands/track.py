@@ -66,14 +66,14 @@ def register(subparsers) -> argparse.ArgumentParser:
     return parser
 
 
-DEFAULT_MOUNT = "85,0.18,-90"  # training.camera.CameraRig.default()
+DEFAULT_MOUNT = "85,0.18,-90"  # training.sim.observe.CameraRig.default()
 MODEL_FPS = 25.0  # the simulator's and the BVH importer's rate, which the shipped model was trained at
 
 
 def _mount(text: str):
     import numpy as np
 
-    from training.camera import PORTRAIT_ROLL_DEG, mount_transform
+    from llt_jax._camera import PORTRAIT_ROLL_DEG, mount_transform
 
     try:
         values = [float(v) for v in text.split(",")]
@@ -108,8 +108,8 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     import llt_jax as L
-    from training.session import load_session
-    from training.track import evaluation, has_truth, track_session, write_track
+    from training.app.track import evaluation, has_truth, track_session, write_track
+    from training.data.session import load_session
 
     path = pathlib.Path(args.input)
     if not path.exists():
@@ -136,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"{path}: session of {len(session['timestamps'])} frames at {float(session['fps']):g} fps")
     else:
         from llt_jax._recording import open_recording
-        from training.commands.markers import session_from_recording
+        from training.app.commands.markers import session_from_recording
 
         ns = argparse.Namespace(
             recording=str(path),
@@ -185,8 +185,8 @@ def run(args: argparse.Namespace) -> int:
     on_frame = None
     stream = None
     if args.stream:
-        from training.stream import UdpStream, frame_message
-        from training.track import skeleton_of
+        from training.app.stream import UdpStream, frame_message
+        from training.app.track import skeleton_of
 
         stream = UdpStream(args.stream)
         names = list(skeleton_of(session).joint_names)
@@ -213,7 +213,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"tracked {n} frames in {elapsed:.1f} s ({n / elapsed:.0f} frames/s, compilation included)")
     if n < len(session["timestamps"]):
         print(f"interrupted after {n} of {len(session['timestamps'])} frames: writing what was tracked")
-        from training.render import session_window
+        from training.sim.render import session_window
 
         t = np.asarray(session["timestamps"], np.float64)
         session = session_window(session, 0.0, float(t[n] - t[0]))  # the first n frames

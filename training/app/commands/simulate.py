@@ -46,7 +46,7 @@ def _plot(path, first: dict, summary: dict) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from training.session import SEGMENT_NAMES
+    from training.data.session import SEGMENT_NAMES
 
     fig, ax = plt.subplots(1, 3, figsize=(16, 5))
     xy = first["T_world_waist"][:, :2, 3]
@@ -89,8 +89,8 @@ def run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from training.session import SEGMENT_NAMES, save_session, session_stats
-    from training.simulator import iter_sessions
+    from training.data.session import SEGMENT_NAMES, save_session, session_stats
+    from training.sim.simulator import iter_sessions
 
     if not args.minutes > 0:
         raise ValueError(f"--minutes must be positive, got {args.minutes}")

@@ -33,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--split",
         choices=("all", "train", "test"),
         default="all",
-        help="keep only the bandai-walk clips of this side of training/split.py's split",
+        help="keep only the bandai-walk clips of this side of training/data/split.py's split",
     )
     parser.add_argument("--no-progress", action="store_true")
     parser.set_defaults(func=run)
@@ -50,16 +50,16 @@ def run(args: argparse.Namespace) -> int:
     import jax
 
     from llt_jax import load_model
-    from training.evaluate import evaluate_sessions, plot_report
-    from training.session import json_safe
-    from training.windows import load_sessions
+    from training.data.session import json_safe
+    from training.data.windows import load_sessions
+    from training.learn.evaluate import evaluate_sessions, plot_report
 
     apply_fn, params, config = load_model(args.checkpoint)
     sessions, names, errors = load_sessions(args.data)
     for e in errors:
         print(f"llt evaluate: skipping {e}", file=sys.stderr)
     if args.split != "all":
-        from training.split import split_of
+        from training.data.split import split_of
 
         keep = [i for i, n in enumerate(names) if split_of(n) == args.split]
         sessions, names = [sessions[i] for i in keep], [names[i] for i in keep]

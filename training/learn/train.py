@@ -43,9 +43,8 @@ from llt_jax._model import (
     stored_model_config,
     tree_checksum,
 )
-
-from .losses import llt_loss
-from .windows import AugmentConfig, Frames, augment, features_of, gather, window_starts
+from training.data.windows import AugmentConfig, Frames, augment, features_of, gather, window_starts
+from training.learn.losses import llt_loss
 
 
 @dataclasses.dataclass(frozen=True)

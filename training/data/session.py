@@ -32,7 +32,7 @@ Other extra keys are kept as they are. Public API:
 - `load_session(path) -> dict[str, np.ndarray]`: `np.load(allow_pickle=False)`, then validation.
 - `validate_session(arrays, name="<session>") -> None`: raises ValueError naming `name` and the key.
 - `build_session(motion, rig, template, rng, smoothing_window=0, source=None, noise=None) -> dict`:
-  a complete session dict from any Motion-like object (see `training.camera.observe`), labels from
+  a complete session dict from any Motion-like object (see `training.sim.observe.observe`), labels from
   `llt_jax.labels_from_trajectory` on the stored float32 `T_world_waist`.
 - `session_stats(session) -> dict`: minutes per segment class and per-foot visibility fractions.
 """
@@ -49,7 +49,8 @@ from typing import Any
 
 import numpy as np
 
-from training.camera import CameraRig, ObservationNoise, PosesLike, observe
+from llt_jax._camera import CameraRig
+from training.sim.observe import ObservationNoise, PosesLike, observe
 
 FORMAT_VERSION = 1
 SEGMENT_NAMES = ("stand", "straight", "turn_left", "turn_right", "other")
@@ -223,9 +224,9 @@ def build_session(
     """A complete, validated session dict (format 1) from poses: camera observation plus ground truth.
 
     Args:
-      motion: `training.simulator.Motion` or any object with `T_world_waist` (T, 4, 4), `T_world_foot`
+      motion: `training.sim.simulator.Motion` or any object with `T_world_waist` (T, 4, 4), `T_world_foot`
         (T, 2, 4, 4), `legs_world` (T, 2, 3, 3) or None, `segment` (T,) int, `fps`, `subject` (dict).
-      rig, template, rng, noise: as for `training.camera.observe`.
+      rig, template, rng, noise: as for `training.sim.observe.observe`.
       smoothing_window: 0 for raw-heading labels (the default); > 1 low-passes the heading over that many
         frames (about one gait cycle, e.g. 28 at 25 fps); `label_heading` records which.
       source: provenance (dict or JSON string), stored as JSON with `smoothing_window` added.

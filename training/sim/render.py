@@ -27,7 +27,7 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
-from llt_jax.vision import DEFAULT_COLOURS, MarkerColour
+from llt_jax._markers import DEFAULT_COLOURS, MarkerColour, shoe_shape
 
 LEFT_RIGHT = ("left", "right")
 
@@ -62,7 +62,7 @@ class RenderConfig:
     thigh_start: float = 0.35
     """The trouser thigh is drawn from this fraction of the way from hip to knee."""
     shank_radius: float = 0.045
-    """Trouser legs (capsules); the same radii as training.camera's occlusion model. The shank stops
+    """Trouser legs (capsules); the same radii as training.sim.observe's occlusion model. The shank stops
     4 cm above the ankle, inside the shoe's top."""
     seed: int = 0
 
@@ -311,26 +311,6 @@ def floor_texture(
     hsv[..., 0] = np.mod(hsv[..., 0], 180)
     rgb = cv2.cvtColor(np.round(hsv).astype(np.uint8), cv2.COLOR_HSV2RGB).astype(np.float32) / 255.0
     return cv2.GaussianBlur(rgb, (3, 3), 0.8)
-
-
-def _shoe_shape(template_foot: np.ndarray, ankle_height: float, marker_radius: float) -> np.ndarray:
-    """Two ellipsoids (2, 2, 3) = (centre, semi-axes) each, in the foot frame, on which the markers sit:
-    a low, wide one for the sole and the forefoot (its top near the toe and lateral markers) and a
-    narrow, taller one for the heel counter and the ankle collar (the heel marker on its back)."""
-    toe, lat, heel = template_foot
-    floor = -ankle_height
-    x0, x1 = heel[0] - 0.01, toe[0] + 0.04
-    top = max(toe[2], lat[2]) + 0.008
-    sole_c = np.array([0.5 * (x0 + x1), 0.0, floor + 0.5 * (top - floor) * 0.7])
-    sole_a = np.array([0.5 * (x1 - x0), abs(lat[1]), 0.5 * (top - floor) * 1.3])
-    heel_c = np.array([heel[0] + 0.05, 0.0, heel[2] - 0.01])
-    heel_a = np.array([0.05, 0.75 * abs(lat[1]), heel[2] - floor + 0.01])
-    shapes = []
-    for c, a in ((sole_c, sole_a), (heel_c, heel_a)):
-        # shrink until every marker centre is on or outside the surface, so at least half of each shows
-        rho = np.sqrt(np.sum(((template_foot - c) / a) ** 2, -1))
-        shapes.append((c, a * min(1.0, float(rho.min()) * 0.99)))
-    return np.array(shapes)
 
 
 @dataclasses.dataclass
@@ -585,7 +565,7 @@ def render_frames(
     dirs = (dirs / np.linalg.norm(dirs, axis=-1, keepdims=True)).astype(np.float32)
     template = session["template"].astype(np.float64)
     ankle_height = float(np.clip(np.percentile(session["T_world_foot"][:, :, 2, 3], 5), 0.05, 0.14))
-    shapes = [_shoe_shape(template[f], ankle_height, config.marker_radius) for f in range(2)]
+    shapes = [shoe_shape(template[f], ankle_height) for f in range(2)]
     shoe_palette = np.array([[0.92, 0.92, 0.9], [0.25, 0.25, 0.27], [0.55, 0.55, 0.58], [0.38, 0.35, 0.5]])
     trouser_palette = np.array(
         [[0.2, 0.25, 0.45], [0.12, 0.12, 0.13], [0.55, 0.48, 0.35], [0.35, 0.35, 0.38]]
@@ -685,7 +665,7 @@ def demo_session(
 ) -> dict[str, np.ndarray]:
     """A small self-contained session (stand, then walk straight) for tests, benchmarks and docs.
 
-    Not the gait simulator (`training.simulator`): feet alternate between stance and a swing that lifts
+    Not the gait simulator (`training.sim.simulator`): feet alternate between stance and a swing that lifts
     the foot, pitches it heel-up then toe-up and moves it forward; the waist sways. The camera has the
     D435's 69 x 42 degree field of view but is deliberately not the simulator's default mount: held
     landscape, 0.10 m in front of the pelvis, pitched `pitch_down_deg` down (the tests that use it were
@@ -762,7 +742,7 @@ def demo_session(
         "T_world_foot": T_world_foot.astype(np.float32),
         "segment": np.where(walk > 0, 1, 0).astype(np.int8),
         "subject": np.asarray('{"leg_length": 0.86, "hip_width": 0.2, "foot_length": 0.26}'),
-        "source": np.asarray(json.dumps({"generator": "training.render.demo_session", "seed": seed})),
+        "source": np.asarray(json.dumps({"generator": "training.sim.render.demo_session", "seed": seed})),
     }
     from llt_jax import labels_from_trajectory
 

@@ -3,21 +3,15 @@
 This module knows nothing about how the body moves. It takes poses (any `Motion`-like object with
 `T_world_waist` (T, 4, 4), `T_world_foot` (T, 2, 4, 4), `legs_world` (T, 2, 3, 3) = hip, knee, ankle per
 leg, and `fps`) and returns what the camera would report: marker positions in the camera frame, which of
-them were found, and the IMU floor normal. The procedural walker (`training.simulator`) and real motion
+them were found, and the IMU floor normal. The procedural walker (`training.sim.simulator`) and real motion
 capture (BVH import) both go through `observe`.
 
-Public API (signatures are kept stable; others build on them):
+Public API:
 
-- `CameraRig(intrinsics, image_size, depth_range, T_waist_camera)`: frozen dataclass, numpy arrays.
-  `CameraRig.default(pitch_down_deg=85.0, forward=0.18, height=0.0, roll_deg=-90.0)` is the D435-like
-  default (640x480, 69 x 42 degree colour field of view, depth 0.2-3 m, 0.10 m in front of the belt, which
-  is 0.18 m in front of the pelvis origin, on its side so that the wide field spans the walking direction);
-  `CameraRig.from_fov(h_fov_deg, v_fov_deg, ...)` builds other pinholes; `rig.project(p_camera)`.
-- `sample_rig(rng, base=None, pitch_down_deg=85.0, forward=0.18, roll_deg=-90.0) -> CameraRig`: per-session jitter of mount pitch/roll/yaw (a few degrees),
-  offset (centimetres) and intrinsics (about 1 %).
-- `shoe_template(foot_length=0.26, ankle_height=0.09, rng=None, jitter=0.004) -> (2, 3, 3)` marker
-  positions in each foot frame (marker 0 toe box, 1 lateral mid-foot, 2 heel; left/right mirrored in y).
-- `marker_normals() -> (2, 3, 3)` the outward surface normal of each marker in its foot frame.
+- `sample_rig(rng, base=None, pitch_down_deg, forward, roll_deg) -> CameraRig`: per-session jitter of the
+  mount (`llt_jax.DEFAULT_MOUNT` by default) in pitch/roll/yaw (a few degrees), offset (centimetres) and
+  intrinsics (about 1 %). The rig itself, the mount and the projection are `llt_jax`'s camera model; the
+  marker layout (template, normals) is `llt_jax`'s marker layout.
 - `ObservationNoise(...)`: frozen dataclass of the visibility and noise model parameters.
 - `observe(motion, template, rig, rng, noise=None) -> Observation(markers (T, 2, 3, 3) float32,
   marker_visible (T, 2, 3) bool, floor_normal_camera (T, 3) float32, markers_ideal (T, 2, 3, 3) float32,
@@ -33,18 +27,13 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
-# Marker indices, the same on both shoes (notes/common.md, "Marker layout per shoe").
-TOE, LATERAL, HEEL = 0, 1, 2
-
-PORTRAIT_ROLL_DEG = -90.0
-"""The default mount's roll: the camera on its side, image x toward the toes and image y to the wearer's
-right, so that the sensor's wide (69 degree) field spans the walking direction rather than the width of
-the stance. Measured on simulated walks with the full noise model: a foot fitted in 45 % of frames
-instead of 29 %, neither foot in 24 % instead of 47 % (docs/simulator.md, "The waist camera")."""
+from kinematics.geometry_np import invert_transform
+from llt_jax._camera import DEFAULT_MOUNT, CameraRig, mount_transform
+from llt_jax._markers import marker_normals
 
 
 class PosesLike(Protocol):
-    """Anything with the poses `observe` needs: `training.simulator.Motion` or a BVH-built one."""
+    """Anything with the poses `observe` needs: `training.sim.simulator.Motion` or a BVH-built one."""
 
     T_world_waist: np.ndarray  # (T, 4, 4)
     T_world_foot: np.ndarray  # (T, 2, 4, 4)
@@ -52,127 +41,12 @@ class PosesLike(Protocol):
     fps: float
 
 
-def _rot_x(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def _rot_y(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def _rot_z(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def mount_transform(
-    pitch_down_deg: float = 85.0,
-    forward: float = 0.18,
-    lateral: float = 0.0,
-    height: float = 0.0,
-    roll_deg: float = PORTRAIT_ROLL_DEG,
-    yaw_deg: float = 0.0,
-) -> np.ndarray:
-    """`T_waist_camera` (4, 4) of a camera `forward` m in front of the pelvis, optical axis pitched down.
-
-    The camera's OpenCV axes: z along the optical axis (forward tilted down by `pitch_down_deg`). With
-    `roll_deg=0` x points to the wearer's right and y down the image (landscape: the wide field spans
-    left-right); the default roll of -90 degrees (`PORTRAIT_ROLL_DEG`) turns the camera on its side about
-    the optical axis: x toward the toes, y to the wearer's right. Yaw turns about the waist's z.
-    """
-    # Camera looking straight forward: x_c = -y_waist (right), y_c = -z_waist (down), z_c = x_waist.
-    R_level = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
-    # Pitching down is a positive rotation about the waist's +y axis (x forward tips toward -z).
-    R = (
-        _rot_z(np.deg2rad(yaw_deg))
-        @ _rot_y(np.deg2rad(pitch_down_deg))
-        @ R_level
-        @ _rot_z(np.deg2rad(roll_deg))
-    )
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = (forward, lateral, height)
-    return T
-
-
-@dataclasses.dataclass(frozen=True)
-class CameraRig:
-    """A pinhole depth camera rigid on the waist.
-
-    Fields: `intrinsics` (4,) fx, fy, cx, cy in pixels; `image_size` (2,) int width, height;
-    `depth_range` (2,) metres, valid depth; `T_waist_camera` (4, 4) the mount.
-    """
-
-    intrinsics: np.ndarray
-    image_size: np.ndarray
-    depth_range: np.ndarray
-    T_waist_camera: np.ndarray
-
-    @staticmethod
-    def from_fov(
-        h_fov_deg: float = 69.0,
-        v_fov_deg: float = 42.0,
-        width: int = 640,
-        height: int = 480,
-        depth_range: tuple[float, float] = (0.2, 3.0),
-        T_waist_camera: np.ndarray | None = None,
-    ) -> CameraRig:
-        """A centred pinhole with the given fields of view (degrees) at the given image size."""
-        fx = 0.5 * width / np.tan(0.5 * np.deg2rad(h_fov_deg))
-        fy = 0.5 * height / np.tan(0.5 * np.deg2rad(v_fov_deg))
-        return CameraRig(
-            intrinsics=np.array([fx, fy, 0.5 * width, 0.5 * height]),
-            image_size=np.array([width, height], dtype=np.int64),
-            depth_range=np.array(depth_range, dtype=np.float64),
-            T_waist_camera=mount_transform() if T_waist_camera is None else np.asarray(T_waist_camera, float),
-        )
-
-    @staticmethod
-    def default(
-        pitch_down_deg: float = 85.0,
-        forward: float = 0.18,
-        height: float = 0.0,
-        roll_deg: float = PORTRAIT_ROLL_DEG,
-    ) -> CameraRig:
-        """RealSense D435-like: 640x480, 69 x 42 degree colour field of view, depth 0.2-3 m.
-
-        The issue fixes the field of view at the D435 colour sensor's 69 x 42 degrees; at 640x480 that
-        means non-square pixels (fx 466, fy 625). Use `from_fov(55, 42)` for square ones.
-        The mount: `forward` is measured from the waist frame's origin, the pelvis (hip-joint centre),
-        not from the belly: 0.10 m of suspension in front of the belt plus about 0.08 m from the hip
-        joints to the belt line. Pitched 85 degrees down, the standing feet's toe and lateral markers
-        are in view; the heels are seen only when the foot is ahead of the body (the paper, section 6).
-        The camera is on its side (`roll_deg`, see `PORTRAIT_ROLL_DEG`).
-        """
-        return CameraRig.from_fov(
-            T_waist_camera=mount_transform(pitch_down_deg, forward, 0.0, height, roll_deg=roll_deg)
-        )
-
-    def project(self, p_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Pixel coordinates (..., 2) and depth z (...) of points (..., 3) in the camera frame."""
-        fx, fy, cx, cy = self.intrinsics
-        z = p_camera[..., 2]
-        safe_z = np.where(np.abs(z) > 1e-9, z, 1e-9)
-        u = fx * p_camera[..., 0] / safe_z + cx
-        v = fy * p_camera[..., 1] / safe_z + cy
-        return np.stack([u, v], axis=-1), z
-
-    def unproject(self, uv: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """Points (..., 3) in the camera frame from pixels (..., 2) and depth (...)."""
-        fx, fy, cx, cy = self.intrinsics
-        x = (uv[..., 0] - cx) * z / fx
-        y = (uv[..., 1] - cy) * z / fy
-        return np.stack([x, y, z], axis=-1)
-
-
 def sample_rig(
     rng: np.random.Generator,
     base: CameraRig | None = None,
-    pitch_down_deg: float = 85.0,
-    forward: float = 0.18,
-    roll_deg: float = PORTRAIT_ROLL_DEG,
+    pitch_down_deg: float = DEFAULT_MOUNT.pitch_down_deg,
+    forward: float = DEFAULT_MOUNT.forward_m,
+    roll_deg: float = DEFAULT_MOUNT.roll_deg,
 ) -> CameraRig:
     """A rig for one session: the mount and the intrinsics jittered around the default.
 
@@ -193,40 +67,6 @@ def sample_rig(
     scale = 1.0 + rng.uniform(-0.015, 0.015)
     intrinsics = np.array([fx * scale, fy * scale, cx + rng.uniform(-6, 6), cy + rng.uniform(-6, 6)])
     return CameraRig(intrinsics, base.image_size.copy(), base.depth_range.copy(), T)
-
-
-def shoe_template(
-    foot_length: float = 0.26,
-    ankle_height: float = 0.09,
-    rng: np.random.Generator | None = None,
-    jitter: float = 0.004,
-) -> np.ndarray:
-    """Marker positions (2, 3, 3) in each foot's frame (origin at the ankle joint, x to the toes, y left).
-
-    Marker 0 sits on top of the toe box, marker 1 on the outer (lateral) side of the mid-foot (left shoe
-    +y, right shoe -y), marker 2 high on the back of the heel counter. `foot_length` is the shoe's length
-    (heel to toe tip, m), `ankle_height` the ankle joint's height above the floor with the shoe on.
-    With `rng`, each marker moves by up to `jitter` m per axis (markers are stuck on by hand).
-    """
-    L, h = float(foot_length), float(ankle_height)
-    left = np.array(
-        [
-            [0.55 * L, 0.0, -h + 0.055],  # toe box, near the front
-            [0.30 * L, 0.050, -h + 0.045],  # lateral mid-foot (5th metatarsal), upper edge of the sole
-            [-0.22 * L, 0.0, -h + 0.075],  # back of the heel counter, high
-        ]
-    )
-    template = np.stack([left, left * np.array([1.0, -1.0, 1.0])])
-    if rng is not None:
-        template = template + rng.uniform(-jitter, jitter, size=template.shape)
-    return template
-
-
-def marker_normals() -> np.ndarray:
-    """Outward unit normals (2, 3, 3) of the shoe surface under each marker, in the foot frame."""
-    left = np.array([[0.45, 0.0, 0.89], [0.0, 0.71, 0.71], [-0.70, 0.0, 0.71]])
-    left /= np.linalg.norm(left, axis=-1, keepdims=True)
-    return np.stack([left, left * np.array([1.0, -1.0, 1.0])])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -294,16 +134,6 @@ class Observation(NamedTuple):
     floor_normal_camera: np.ndarray
     markers_ideal: np.ndarray
     in_view: np.ndarray
-
-
-def _invert(T: np.ndarray) -> np.ndarray:
-    R = T[..., :3, :3]
-    Rt = np.swapaxes(R, -1, -2)
-    out = np.zeros_like(T)
-    out[..., :3, :3] = Rt
-    out[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, T[..., :3, 3])
-    out[..., 3, 3] = 1.0
-    return out
 
 
 def segment_distance(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
@@ -412,7 +242,7 @@ def observe(
         )
     fps = float(motion.fps)
 
-    T_camera_world = _invert(T_world_waist @ np.asarray(rig.T_waist_camera, np.float64))  # (T, 4, 4)
+    T_camera_world = invert_transform(T_world_waist @ np.asarray(rig.T_waist_camera, np.float64))  # (T, 4, 4)
     T_camera_foot = T_camera_world[:, None] @ T_world_foot  # (T, 2, 4, 4)
     R_cf, t_cf = T_camera_foot[..., :3, :3], T_camera_foot[..., :3, 3]
     markers = np.einsum("tfij,fmj->tfmi", R_cf, template) + t_cf[:, :, None, :]  # (T, 2, 3, 3)

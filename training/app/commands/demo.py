@@ -35,7 +35,7 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise ValueError(f"--workers must be at least 1, got {args.workers}")
-    from training.demo import run_demo
+    from training.app.demo import run_demo
 
     t0 = time.perf_counter()
     figures = run_demo(args.out, seed=args.seed, workers=args.workers, quick=args.quick)

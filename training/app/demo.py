@@ -19,11 +19,11 @@ from typing import Any
 
 import numpy as np
 
-from training import track as track_mod
+from training.app import track as track_mod
 
 
 def _render_part(session: dict, seed: int) -> dict[str, np.ndarray]:
-    from training.render import RenderConfig, render_session
+    from training.sim.render import RenderConfig, render_session
 
     r = render_session(session, RenderConfig(seed=seed))
     gt = r["ground_truth"]
@@ -41,7 +41,7 @@ def render_parallel(
     """Render the session's frames in `workers` processes, contiguous parts with the same seed: the same
     floor, shoes and clothes in every part; the noise sequence and the lighting schedule restart where a
     part begins (a demo, not training data)."""
-    from training.render import session_window
+    from training.sim.render import session_window
 
     t = np.asarray(session["timestamps"], np.float64)
     duration = t[-1] - t[0] + 1.0 / float(session["fps"])
@@ -92,8 +92,8 @@ def run_demo(
     import llt_jax as L
     from llt_jax import vision
     from llt_jax._recording import ArraySource
-    from training.render import RenderConfig, ground_truth
-    from training.simulator import DEMO_PLAN, QUICK_PLAN, simulate_session
+    from training.sim.render import RenderConfig, ground_truth
+    from training.sim.simulator import DEMO_PLAN, QUICK_PLAN, simulate_session
 
     out_dir.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}

@@ -1,4 +1,4 @@
-"""`llt render SESSION --out RECORDING`: the waist camera's RGB-D view of a session (training.render)."""
+"""`llt render SESSION --out RECORDING`: the waist camera's RGB-D view of a session (training.sim.render)."""
 
 from __future__ import annotations
 
@@ -37,8 +37,8 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from llt_jax._recording import RecordingWriter
-    from training.render import RenderConfig, ground_truth, render_frames, session_window
-    from training.session import load_session
+    from training.data.session import load_session
+    from training.sim.render import RenderConfig, ground_truth, render_frames, session_window
 
     session = load_session(args.session)
     session = session_window(session, args.start, args.seconds)

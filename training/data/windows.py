@@ -67,7 +67,7 @@ class Frames:
 
 
 def frames_from_sessions(sessions: Sequence[dict[str, np.ndarray]], names: Sequence[str]) -> Frames:
-    """Concatenate sessions (dicts as `training.session.load_session` returns them)."""
+    """Concatenate sessions (dicts as `training.data.session.load_session` returns them)."""
     if not sessions:
         raise ValueError("frames_from_sessions: no sessions given")
     parts: dict[str, list[np.ndarray]] = {k: [] for k in FRAME_KEYS}
@@ -155,7 +155,7 @@ def load_sessions(
     Returns (sessions, names, errors): a file that does not load is reported in `errors` (its path and
     what is wrong) and skipped. Raises FileNotFoundError for a path that does not exist or holds no `.npz`.
     """
-    from training.session import load_session
+    from training.data.session import load_session
 
     files: list[pathlib.Path] = []
     for p in map(pathlib.Path, paths):

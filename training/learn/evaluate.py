@@ -28,8 +28,7 @@ from llt_jax._metrics import (
     trajectory_metrics,
 )
 from llt_jax._model import LLTConfig
-
-from .windows import features_of
+from training.data.windows import features_of
 
 FIT_CHUNK = 1024
 WINDOW_BATCH = 256

@@ -1,0 +1,169 @@
+"""The camera model: a pinhole depth camera rigid on the waist (rig, mount, intrinsics, projection).
+
+The one place for the camera: the simulator, the renderer, the vision front end, the video and the
+commands all build rigs, mounts and projections here. NumPy (host side). Frames as in DESIGN.md: the
+camera has OpenCV axes (x right, y down, z along the optical axis); `T_waist_camera` maps camera
+coordinates to the waist frame (x forward, y left, z up). Intrinsics are `(fx, fy, cx, cy)` in pixels.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import numpy as np
+
+from kinematics.geometry_np import rot_y, rot_z
+
+PORTRAIT_ROLL_DEG = -90.0
+"""The default mount's roll: the camera on its side, image x toward the toes and image y to the wearer's
+right, so that the sensor's wide (69 degree) field spans the walking direction rather than the width of
+the stance (docs/simulator.md, "The waist camera", has the visibility this buys)."""
+
+
+class Mount(NamedTuple):
+    """Where the camera sits on the waist: pitched `pitch_down_deg` down, `forward_m` in front of the
+    pelvis (the hip-joint centre), turned `roll_deg` about its optical axis."""
+
+    pitch_down_deg: float
+    forward_m: float
+    roll_deg: float = PORTRAIT_ROLL_DEG
+
+    def transform(self) -> np.ndarray:
+        """`T_waist_camera` (4, 4) float64 of this mount."""
+        return mount_transform(self.pitch_down_deg, self.forward_m, roll_deg=self.roll_deg)
+
+    def text(self) -> str:
+        """The command line's `PITCH,FORWARD,ROLL` form."""
+        return f"{self.pitch_down_deg:g},{self.forward_m:g},{self.roll_deg:g}"
+
+
+DEFAULT_MOUNT = Mount(pitch_down_deg=85.0, forward_m=0.18, roll_deg=PORTRAIT_ROLL_DEG)
+"""The default mount: 0.10 m of suspension in front of the belt plus about 0.08 m from the hip joints to
+the belt line, pitched 85 degrees down, on its side. Used where a recording does not know its mount."""
+
+
+def mount_transform(
+    pitch_down_deg: float = DEFAULT_MOUNT.pitch_down_deg,
+    forward: float = DEFAULT_MOUNT.forward_m,
+    lateral: float = 0.0,
+    height: float = 0.0,
+    roll_deg: float = DEFAULT_MOUNT.roll_deg,
+    yaw_deg: float = 0.0,
+) -> np.ndarray:
+    """`T_waist_camera` (4, 4) of a camera `forward` m in front of the pelvis, optical axis pitched down.
+
+    The camera's OpenCV axes: z along the optical axis (forward tilted down by `pitch_down_deg`). With
+    `roll_deg=0` x points to the wearer's right and y down the image (landscape: the wide field spans
+    left-right); the default roll of -90 degrees (`PORTRAIT_ROLL_DEG`) turns the camera on its side about
+    the optical axis: x toward the toes, y to the wearer's right. Yaw turns about the waist's z.
+    """
+    # Camera looking straight forward: x_c = -y_waist (right), y_c = -z_waist (down), z_c = x_waist.
+    R_level = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    # Pitching down is a positive rotation about the waist's +y axis (x forward tips toward -z).
+    R = (
+        rot_z(np.deg2rad(yaw_deg))
+        @ rot_y(np.deg2rad(pitch_down_deg))
+        @ R_level
+        @ rot_z(np.deg2rad(roll_deg))
+    )
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = (forward, lateral, height)
+    return T
+
+
+def check_intrinsics(value, where: str) -> np.ndarray:
+    """`(fx, fy, cx, cy)` as float32 (4,), or a ValueError naming `where` and what is wrong."""
+    k = np.asarray(value, dtype=np.float64).reshape(-1)
+    if k.shape != (4,) or not np.all(np.isfinite(k)) or k[0] <= 0 or k[1] <= 0:
+        raise ValueError(
+            f"{where}: intrinsics must be 4 finite numbers fx, fy, cx, cy with fx, fy > 0, got {value!r}"
+        )
+    return k.astype(np.float32)
+
+
+def project(p_camera: np.ndarray, intrinsics) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel coordinates (..., 2) and depth z (...) of points (..., 3) in the camera frame.
+
+    Points on the camera plane (|z| <= 1e-9) are projected as if at z = 1e-9 (far outside the image);
+    callers that draw must drop z <= 0 themselves."""
+    fx, fy, cx, cy = (float(v) for v in intrinsics)
+    z = p_camera[..., 2]
+    safe_z = np.where(np.abs(z) > 1e-9, z, 1e-9)
+    u = fx * p_camera[..., 0] / safe_z + cx
+    v = fy * p_camera[..., 1] / safe_z + cy
+    return np.stack([u, v], axis=-1), z
+
+
+def unproject(uv: np.ndarray, z: np.ndarray, intrinsics) -> np.ndarray:
+    """Points (..., 3) in the camera frame from pixels (..., 2) and depth (...)."""
+    fx, fy, cx, cy = (float(v) for v in intrinsics)
+    x = (uv[..., 0] - cx) * z / fx
+    y = (uv[..., 1] - cy) * z / fy
+    return np.stack([x, y, z], axis=-1)
+
+
+def intrinsics_from_fov(h_fov_deg: float, v_fov_deg: float, width: int, height: int) -> np.ndarray:
+    """`(fx, fy, cx, cy)` of a centred pinhole with the given fields of view (degrees) and image size."""
+    fx = 0.5 * width / np.tan(0.5 * np.deg2rad(h_fov_deg))
+    fy = 0.5 * height / np.tan(0.5 * np.deg2rad(v_fov_deg))
+    return np.array([fx, fy, 0.5 * width, 0.5 * height])
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraRig:
+    """A pinhole depth camera rigid on the waist.
+
+    Fields: `intrinsics` (4,) fx, fy, cx, cy in pixels; `image_size` (2,) int width, height;
+    `depth_range` (2,) metres, valid depth; `T_waist_camera` (4, 4) the mount.
+    """
+
+    intrinsics: np.ndarray
+    image_size: np.ndarray
+    depth_range: np.ndarray
+    T_waist_camera: np.ndarray
+
+    @staticmethod
+    def from_fov(
+        h_fov_deg: float = 69.0,
+        v_fov_deg: float = 42.0,
+        width: int = 640,
+        height: int = 480,
+        depth_range: tuple[float, float] = (0.2, 3.0),
+        T_waist_camera: np.ndarray | None = None,
+    ) -> CameraRig:
+        """A centred pinhole with the given fields of view (degrees) at the given image size."""
+        return CameraRig(
+            intrinsics=intrinsics_from_fov(h_fov_deg, v_fov_deg, width, height),
+            image_size=np.array([width, height], dtype=np.int64),
+            depth_range=np.array(depth_range, dtype=np.float64),
+            T_waist_camera=mount_transform() if T_waist_camera is None else np.asarray(T_waist_camera, float),
+        )
+
+    @staticmethod
+    def default(
+        pitch_down_deg: float = DEFAULT_MOUNT.pitch_down_deg,
+        forward: float = DEFAULT_MOUNT.forward_m,
+        height: float = 0.0,
+        roll_deg: float = DEFAULT_MOUNT.roll_deg,
+    ) -> CameraRig:
+        """RealSense D435-like: 640x480, 69 x 42 degree colour field of view, depth 0.2-3 m, on the
+        default mount (`DEFAULT_MOUNT`).
+
+        The field of view is the D435 colour sensor's 69 x 42 degrees; at 640x480 that means non-square
+        pixels (fx 466, fy 625). Use `from_fov(55, 42)` for square ones. Pitched 85 degrees down, the
+        standing feet's toe and lateral markers are in view; the heels are seen only when the foot is
+        ahead of the body (the paper, section 6).
+        """
+        return CameraRig.from_fov(
+            T_waist_camera=mount_transform(pitch_down_deg, forward, 0.0, height, roll_deg=roll_deg)
+        )
+
+    def project(self, p_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pixel coordinates (..., 2) and depth z (...) of points (..., 3) in the camera frame."""
+        return project(p_camera, self.intrinsics)
+
+    def unproject(self, uv: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Points (..., 3) in the camera frame from pixels (..., 2) and depth (...)."""
+        return unproject(uv, z, self.intrinsics)

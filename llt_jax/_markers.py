@@ -1,0 +1,140 @@
+"""The marker layout: where the three markers sit on each shoe, which way they face, their colours, which
+marker is which for calibration, and the shoe's shape for the renderer.
+
+The one place for the layout: the simulator's template, the visibility model, the vision front end's
+colours, the standing calibration and the renderer's shoe all read it here, so that a new layout, or a
+user's own shoes, is one `MarkerLayout`. NumPy (host side). Positions are in the foot frame (DESIGN.md:
+origin at the ankle joint, x toward the toes, y left, z up when the foot is flat); left is index 0, right
+index 1, and the right shoe is the left one mirrored in y.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+FEET = ("left", "right")
+MARKERS = ("toe", "lateral", "heel")
+TOE, LATERAL, HEEL = 0, 1, 2
+"""Marker indices of the default layout, the same on both shoes."""
+
+
+@dataclasses.dataclass(frozen=True)
+class MarkerColour:
+    """One marker's paint and its HSV threshold (OpenCV units: hue in [0, 180), saturation/value 0-255).
+
+    A pixel belongs to the marker when its hue is within `hue_tol` of `hue` (circularly), its saturation
+    is at least `s_min` and its value at least `v_min`. `saturation` and `value` describe the paint
+    itself (used by the renderer)."""
+
+    name: str
+    hue: float
+    hue_tol: float = 9.0
+    s_min: float = 150.0
+    v_min: float = 70.0
+    saturation: float = 235.0
+    value: float = 235.0
+
+
+DEFAULT_COLOURS: tuple[MarkerColour, ...] = (
+    # left shoe: toe, lateral, heel; right shoe: toe, lateral, heel. Hues 30 units (60 degrees) apart,
+    # so every marker has its own colour and left and right never share one.
+    MarkerColour("left toe: red", 0.0),
+    MarkerColour("left lateral: green", 60.0),
+    MarkerColour("left heel: blue", 120.0),
+    MarkerColour("right toe: yellow", 30.0),
+    MarkerColour("right lateral: cyan", 90.0),
+    MarkerColour("right heel: magenta", 150.0),
+)
+"""The documented default colour set (docs/vision.md), in (foot, marker) order."""
+
+
+@dataclasses.dataclass(frozen=True)
+class MarkerLayout:
+    """Three markers on each shoe, described on the left shoe (the right one is its mirror image in y).
+
+    Fields:
+      names: the three markers' names.
+      along: (3,) fraction of the shoe's length (heel to toe tip) ahead of the ankle joint.
+      lateral_m: (3,) metres toward the left shoe's outside (+y).
+      above_sole_m: (3,) metres above the floor with the foot flat.
+      normals: (3, 3) outward surface normal under each marker (normalised on use).
+      colours: six `MarkerColour`s in (foot, marker) order.
+      front, back: the markers that give the foot's heel-to-toe direction in the standing calibration.
+      ankle_from_back_m: where the ankle joint (which no camera sees) is from the `back` marker in the
+        flat foot frame: metres forward, toward the foot's lateral side, and up.
+    """
+
+    names: tuple[str, str, str] = MARKERS
+    along: tuple[float, float, float] = (0.55, 0.30, -0.22)
+    lateral_m: tuple[float, float, float] = (0.0, 0.050, 0.0)
+    above_sole_m: tuple[float, float, float] = (0.055, 0.045, 0.075)
+    normals: tuple[tuple[float, float, float], ...] = ((0.45, 0.0, 0.89), (0.0, 0.71, 0.71), (-0.70, 0.0, 0.71))
+    colours: tuple[MarkerColour, ...] = DEFAULT_COLOURS
+    front: int = TOE
+    back: int = HEEL
+    ankle_from_back_m: tuple[float, float, float] = (0.07, 0.0, 0.03)
+
+
+DEFAULT_LAYOUT = MarkerLayout()
+"""Toe box (top, near the front), lateral mid-foot (5th metatarsal, upper edge of the sole) and the back
+of the heel counter (high)."""
+
+_MIRROR = np.array([1.0, -1.0, 1.0])
+
+
+def shoe_template(
+    foot_length: float = 0.26,
+    ankle_height: float = 0.09,
+    rng: np.random.Generator | None = None,
+    jitter: float = 0.004,
+    layout: MarkerLayout = DEFAULT_LAYOUT,
+) -> np.ndarray:
+    """Marker positions (2, 3, 3) in each foot's frame.
+
+    `foot_length` is the shoe's length (heel to toe tip, m), `ankle_height` the ankle joint's height
+    above the floor with the shoe on. With `rng`, each marker moves by up to `jitter` m per axis (markers
+    are stuck on by hand).
+    """
+    L, h = float(foot_length), float(ankle_height)
+    left = np.array(
+        [[a * L, y, -h + z] for a, y, z in zip(layout.along, layout.lateral_m, layout.above_sole_m, strict=True)]
+    )
+    template = np.stack([left, left * _MIRROR])
+    if rng is not None:
+        template = template + rng.uniform(-jitter, jitter, size=template.shape)
+    return template
+
+
+def marker_normals(layout: MarkerLayout = DEFAULT_LAYOUT) -> np.ndarray:
+    """Outward unit normals (2, 3, 3) of the shoe surface under each marker, in the foot frame."""
+    left = np.array(layout.normals, dtype=np.float64)
+    left /= np.linalg.norm(left, axis=-1, keepdims=True)
+    return np.stack([left, left * _MIRROR])
+
+
+def shoe_shape(
+    template_foot: np.ndarray, ankle_height: float, layout: MarkerLayout = DEFAULT_LAYOUT
+) -> np.ndarray:
+    """The renderer's shoe: two ellipsoids (2, 2, 3) = (centre, semi-axes) each, in the foot frame, on
+    which the markers sit: a low, wide one for the sole and the forefoot (its top near the front and
+    lateral markers) and a narrow, taller one for the heel counter and the ankle collar (the back marker
+    on its back). Each is shrunk until every marker centre is on or outside its surface, so that at least
+    half of each marker shows."""
+    front = template_foot[layout.front]
+    back = template_foot[layout.back]
+    side = template_foot[[k for k in range(3) if k not in (layout.front, layout.back)][0]]
+    floor = -ankle_height
+    x0, x1 = back[0] - 0.01, front[0] + 0.04
+    top = max(front[2], side[2]) + 0.008
+    width = max(abs(side[1]), 0.03)
+    sole_c = np.array([0.5 * (x0 + x1), 0.0, floor + 0.5 * (top - floor) * 0.7])
+    sole_a = np.array([0.5 * (x1 - x0), width, 0.5 * (top - floor) * 1.3])
+    heel_c = np.array([back[0] + 0.05, 0.0, back[2] - 0.01])
+    heel_a = np.array([0.05, 0.75 * width, back[2] - floor + 0.01])
+    shapes = []
+    for c, a in ((sole_c, sole_a), (heel_c, heel_a)):
+        rho = np.sqrt(np.sum(((template_foot - c) / a) ** 2, -1))
+        shapes.append((c, a * min(1.0, float(rho.min()) * 0.99)))
+    return np.array(shapes)

@@ -1,1 +1,0 @@
-"""Subcommands of `llt`, one module each; see `training/cli.py` for the protocol."""

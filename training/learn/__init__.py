@@ -1,0 +1,1 @@
+"""Learning: the loss, the Optax/Orbax trainer, evaluation of sessions."""
