@@ -38,10 +38,10 @@ from jax.typing import ArrayLike
 
 import kinematics as kin
 
+from ._model import N_FEATURES
 from ._procrustes import features_from_fit, fit_feet
 from ._rotations import floor_frame, make_transform, rot_z
-
-N_FEATURES = 9
+from ._trajectory import integrate_labels
 
 
 @functools.partial(
@@ -264,9 +264,10 @@ def _step(tracker: Tracker, state: TrackerState, markers, marker_visible, floor_
     # 1. move the trunk by the previous estimate over the real time step
     dt = jnp.where(state.frames > 0, jnp.maximum(time - state.time, 0.0), 0.0)
     v = state.velocity
-    c, s = jnp.cos(state.yaw), jnp.sin(state.yaw)
-    position = state.position + dt * jnp.stack([c * v[0] - s * v[1], s * v[0] + c * v[1]])
-    yaw = state.yaw + dt * v[2]
+    positions, yaws = integrate_labels(
+        jnp.stack([v[0], v[1], dt * v[2]])[None], dt[None], p0=state.position, yaw0=state.yaw
+    )
+    position, yaw = positions[1], yaws[1]
     # 2. fit the feet, push the features
     features, visible, fit_kind, T_camera_foot = _features(tracker, markers, marker_visible, normal)
     window = jnp.concatenate([state.features[1:], features[None]], 0)
@@ -342,12 +343,7 @@ def _batch(tracker: Tracker, markers, marker_visible, normals, times, chunk: int
     omega = labels[:, 2] * tracker.fps
     # Integration with the real time steps: frame t moves by frame t-1's estimate over tau_t - tau_{t-1}.
     dt = jnp.maximum(times[1:] - times[:-1], 0.0)
-    yaw = jnp.concatenate([jnp.zeros(1, jnp.float32), jnp.cumsum(dt * omega[:-1])])
-    c, s = jnp.cos(yaw[:-1]), jnp.sin(yaw[:-1])
-    steps = dt[:, None] * jnp.stack(
-        [c * labels[:-1, 0] - s * labels[:-1, 1], s * labels[:-1, 0] + c * labels[:-1, 1]], -1
-    )
-    position = jnp.concatenate([jnp.zeros((1, 2), jnp.float32), jnp.cumsum(steps, 0)], 0)
+    position, yaw = integrate_labels(jnp.stack([labels[:-1, 0], labels[:-1, 1], dt * omega[:-1]], -1), dt)
     T_world_waist = _trunk(tracker, position, yaw, normal)
 
     def body(carry, x):
