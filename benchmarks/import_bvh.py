@@ -1,6 +1,6 @@
-"""Seconds to import every shared bandai-walk clip into session files (issue 4; target: under 60 s on 2 cores).
+"""Seconds to import every shared bandai-walk clip into session files (target: under 60 s on 2 cores).
 
-Runs `training.data.bvh_import.import_files` (what `llt import-bvh` runs) over ../shared/data/bandai-walk into a
+Runs `training.data.bvh.batch.import_files` (what `llt import-bvh` runs) over ../shared/data/bandai-walk into a
 temporary folder, several times, and prints the median; then one pass timed phase by phase (parse, FK and
 motion, camera and session, save) and one run with two worker processes. The last line is the JSON
 `{"seconds": median of the default single-process runs, "clips": clips imported}`.
@@ -33,7 +33,7 @@ def main() -> int:
     args = parser.parse_args()
 
     sys.path.insert(0, str(REPO))
-    from training.data.bvh_import import collect_bvh_files, import_files
+    from training.data.bvh.batch import collect_bvh_files, import_files
 
     data = pathlib.Path(args.data)
     if not data.is_dir():
@@ -74,7 +74,8 @@ def main() -> int:
 def _phases(files) -> None:
     from kinematics import read_bvh
     from llt_jax import shoe_template
-    from training.data.bvh_import import clip_seed, motion_from_clip
+    from training.data.bvh.batch import clip_seed
+    from training.data.bvh.motion import motion_from_clip
     from training.data.session import build_session, save_session
     from training.sim.observe import sample_rig
 

@@ -14,7 +14,7 @@
 - Latency: one frame (both legs), batch 1, jitted, warm-started from the previous frame, along a smooth
   walking-like sequence.
 
-Figures are medians over `--repeats` runs. The last line is the JSON the issue asks for.
+Figures are medians over `--repeats` runs. The last line is one JSON object of those figures.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import os
 import sys
 import time
 
-# This file is named kinematics.py (the issue's name): keep its folder off the path so that
+# This file is named kinematics.py (after the package it measures): keep its folder off the path so that
 # `import kinematics` finds the package, not this script.
 sys.path = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirname(os.path.abspath(__file__))]
 

@@ -1,4 +1,4 @@
-"""Training throughput and batch-1 latency of the Lower Limb Transformer, JAX against PyTorch (issue 5).
+"""Training throughput and batch-1 latency of the Lower Limb Transformer, JAX against PyTorch.
 
 Both models have the default `llt_jax.LLTConfig` architecture and the same parameter count
 (`benchmarks/torch_llt.py`). Training: one Adam step (forward, loss `L_v + L_theta`, backward, update) on

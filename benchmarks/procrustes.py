@@ -1,4 +1,4 @@
-"""Throughput and accuracy of the three-marker rigid fit (issue 2).
+"""Throughput and accuracy of the three-marker rigid fit.
 
 Fits per second for 100k three-marker fits (50k frames x 2 feet, 2 mm marker noise): this project's jitted
 `fit_feet`, roma's batched `rigid_points_registration` (torch, SVD) and a numpy SVD loop over 10k fits.

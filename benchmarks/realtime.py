@@ -6,14 +6,15 @@ version over a one-hour session, and memory.
 - Without vision: an hour of simulated markers (25 fps, 90,000 frames) streamed through
   `llt_jax.StreamingTracker.push_markers` one frame at a time (the jitted step + host transfer of the
   output), each frame timed. Flatness: median latency of the first and the last tenth of the hour.
-- With vision: 640x480 RGB-D frames rendered from a demo walk (`training.sim.render`), looped with increasing
-  timestamps, each timed through `vision.track_frame` (OpenCV) plus the step.
+- With vision: 640x480 RGB-D frames rendered (`training.sim.render`) from a short simulated walk (stand,
+  then straight ahead), looped with increasing timestamps, each timed through `vision.track_frame`
+  (OpenCV) plus the step.
 - Batch: `llt_jax.track_batch` over the whole hour (fits and LLT vectorised, the feet and IK in one scan),
   timed warm (the second call).
 - Peak memory: the process's maximum resident set (ru_maxrss).
 
-Targets (issue 8): per-frame compute <= 5 ms including vision and <= 1 ms without it; latency flat over the
-hour. The last line is the JSON the issue asks for.
+Targets: per-frame compute <= 5 ms including vision and <= 1 ms without it; latency flat over the
+hour. The last line is one JSON object of those figures.
 """
 
 from __future__ import annotations
@@ -32,10 +33,10 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import llt_jax as L  # noqa: E402
-from llt_jax._recording import ArraySource  # noqa: E402
+from llt_jax.recording import ArraySource  # noqa: E402
 from training.app.demo import frame_latency  # noqa: E402
 from training.app.track import tracker_for  # noqa: E402
-from training.sim.simulator import simulate_session  # noqa: E402
+from training.data.simulated import simulate_session  # noqa: E402
 
 
 def stream_latency(tracker, session, steps: int | None = None) -> np.ndarray:
@@ -80,9 +81,11 @@ def main() -> int:
     rss_stream = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
     # with vision: rendered frames, looped
-    from training.sim.render import RenderConfig, demo_session, render_session
+    from training.sim.render import RenderConfig, render_session
 
-    demo = demo_session(n_frames=args.render_frames, fps=25.0)
+    # a short simulated walk, `--render-frames` frames: stand 1 s, then straight ahead
+    walk_s = max(args.render_frames / 25.0 - 1.0, 0.04)
+    demo = simulate_session(0, 1.0, fps=25.0, plan=(("stand", 1.0, 0.0, 0.0), ("walk", walk_s, 1.1, 0.0)))
     frames = render_session(demo, RenderConfig(seed=0))
     vtracker = L.make_tracker(demo["template"], demo["T_waist_camera"], fps=25.0, model=model)
     loop = list(

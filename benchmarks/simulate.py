@@ -1,9 +1,9 @@
-"""How long one hour of 25 fps simulated sessions takes to generate (issue 3; target < 60 s on 2 cores).
+"""How long one hour of 25 fps simulated sessions takes to generate (target < 60 s on 2 cores).
 
 Generates 60 minutes as 12 five-minute sessions (the `llt simulate` default split), writes them with
 `save_session` into a temporary folder, and times each stage: walker (`simulate_motion`), camera
 (`observe`), labels + assembly (`build_session` minus `observe`) and writing. Several runs; medians.
-The reference is the issue's target of 60 s per hour. Ends with one JSON line {"seconds_per_hour": ...}.
+The reference is the target of 60 s per hour. Ends with one JSON line {"seconds_per_hour": ...}.
 
 Usage: .venv/bin/python benchmarks/simulate.py [--runs 3] [--minutes 60]
 """

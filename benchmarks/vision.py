@@ -1,4 +1,4 @@
-"""Speed and accuracy of the vision front end (issue 7): frames per second at 640x480 with six markers.
+"""Speed and accuracy of the vision front end: frames per second at 640x480 with six markers.
 
 What is timed: `llt_jax.vision.track_frame` on frames already in memory (colour + aligned depth, as a
 camera delivers them), i.e. the whole front end from pixels to `markers` / `marker_visible`: the coarse
@@ -19,21 +19,25 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
 
-import cv2
-import numpy as np
+# benchmarks/kinematics.py would shadow the kinematics package: keep this folder off the path.
+sys.path = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirname(os.path.abspath(__file__))]
 
-from llt_jax import vision
-from llt_jax._recording import open_recording
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from llt_jax import vision  # noqa: E402
+from llt_jax.recording import open_recording  # noqa: E402
 
 
 def _render(seconds: float, seed: int, out: str) -> str:
-    from llt_jax._recording import RecordingWriter
+    from llt_jax.recording import RecordingWriter
+    from training.data.simulated import simulate_session
     from training.sim.render import RenderConfig, ground_truth, render_frames
-    from training.sim.simulator import simulate_session
 
     session = simulate_session(seed, seconds / 60.0 + 0.01, fps=25.0)
     n = int(seconds * 25)
@@ -93,7 +97,7 @@ def main(argv=None) -> int:
         if frames[0].colour.shape[:2] != (480, 640):
             print(f"note: {path} is {frames[0].colour.shape[1]}x{frames[0].colour.shape[0]}", file=sys.stderr)
         for _ in range(args.runs):
-            state = vision.TrackerState.initial()
+            state = vision.DetectorState.initial()
             out = []
             t0 = time.perf_counter()
             for f in frames:
@@ -111,7 +115,7 @@ def main(argv=None) -> int:
         all_gm.append(gt["markers"])
         all_gv.append(gt["marker_visible"])
         all_gp.append(gt["marker_pixels"])
-        normals = np.stack([f.floor_normal_camera for f in frames])
+        normals = np.stack([d.floor_normal_camera for d in out])  # the normals the front end used
         fits.append((markers, visible, template, normals, gt["T_camera_foot"]))
         s = vision.score_markers(markers, visible, gt["markers"], gt["marker_visible"], gt["marker_pixels"])
         print(f"{path}: {len(frames)} frames; {s}")

@@ -1,6 +1,7 @@
-"""The differentiable leg chain: skeletons, FK, IK, calibration, URDF, BVH. Imports nothing of ours."""
+"""The differentiable leg chain (skeletons, FK, IK, calibration, extrapolation, URDF, BVH, the avatar) and
+the project's geometry: `kinematics._geometry` (JAX; its public names are re-exported by `llt_jax`) and
+`kinematics.geometry_np` (NumPy, for host-side code). Imports nothing of ours."""
 
-# Leg chain (issue 6): skeleton, FK, IK, calibration, extrapolation, URDF, avatar.
 from ._avatar import M_FILE_FROM_OURS as M_FILE_FROM_OURS
 from ._avatar import M_UNITY_FROM_OURS as M_UNITY_FROM_OURS
 from ._avatar import avatar_bvh_skeleton as avatar_bvh_skeleton
@@ -12,12 +13,10 @@ from ._bvh import BvhClip as BvhClip
 from ._bvh import BvhSkeleton as BvhSkeleton
 from ._bvh import bvh_forward_kinematics as bvh_forward_kinematics
 from ._bvh import bvh_local_poses as bvh_local_poses
-from ._bvh import euler_from_matrix as euler_from_matrix
-from ._bvh import format_bvh as format_bvh
-from ._bvh import matrix_from_euler as matrix_from_euler
 from ._bvh import parse_bvh as parse_bvh
 from ._bvh import read_bvh as read_bvh
-from ._bvh import write_bvh as write_bvh
+from ._bvh_write import format_bvh as format_bvh
+from ._bvh_write import write_bvh as write_bvh
 from ._calibrate import Calibration as Calibration
 from ._calibrate import calibrate_body as calibrate_body
 from ._calibrate import prior_weights as prior_weights
@@ -45,3 +44,5 @@ from ._urdf import skeleton_from_mjcf as skeleton_from_mjcf
 from ._urdf import skeleton_from_urdf as skeleton_from_urdf
 from ._urdf import skeleton_to_urdf as skeleton_to_urdf
 from ._urdf import template_urdf_path as template_urdf_path
+from .geometry_np import euler_from_matrix as euler_from_matrix
+from .geometry_np import matrix_from_euler as matrix_from_euler

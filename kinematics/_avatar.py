@@ -22,7 +22,8 @@ import pathlib
 import numpy as np
 from jax.typing import ArrayLike
 
-from ._bvh import BvhSkeleton, write_bvh
+from ._bvh import BvhSkeleton
+from ._bvh_write import write_bvh
 from ._fk import forward_kinematics
 from ._skeleton import SIDES, Skeleton
 
@@ -197,18 +198,18 @@ def render_stick_figure(
 
     `follow` keeps the camera on the trunk; `stride` renders every n-th frame. Returns the path.
     """
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    # A Figure with its own Agg canvas: no pyplot, so the caller's backend (a notebook's) is left alone.
     from matplotlib import animation
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     path = pathlib.Path(path)
     if path.suffix.lower() not in (".gif", ".mp4"):
         raise ValueError(f"render_stick_figure writes .gif or .mp4, not {path.name!r}")
     pts, segments = avatar_world_points(skeleton, q, T_world_waist)
     pts = pts[::stride]
-    fig = plt.figure(figsize=(4, 4), dpi=dpi)
+    fig = Figure(figsize=(4, 4), dpi=dpi)
+    FigureCanvasAgg(fig)
     ax = fig.add_subplot(projection="3d")
     lines = [
         ax.plot([], [], [], "-", lw=2, color="tab:blue" if "Left" in str(i) else "k")[0] for i in segments
@@ -238,6 +239,5 @@ def render_stick_figure(
         else animation.FFMpegWriter(fps=fps / stride)
     )
     ani.save(tmp, writer=writer)
-    plt.close(fig)
     os.replace(tmp, path)
     return path

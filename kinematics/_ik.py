@@ -173,8 +173,8 @@ def _cholesky_solve(A: Array, b: Array) -> Array:
     """Solve A x = b for small SPD matrices, batched over leading axes: (..., n, n), (..., n) -> (..., n).
 
     An unrolled Cholesky factorisation: for 6x6 systems a few dozen elementwise operations that XLA fuses,
-    about 20x faster on CPU for a batch than a LAPACK call per problem (measured here, 2000 systems:
-    0.05 ms against 1.1 ms). The pivots are floored, so a semidefinite `A` still gives finite values.
+    where a batch of LAPACK calls pays a library call per problem on the CPU (docs/kinematics.md has the
+    timings). The pivots are floored, so a semidefinite `A` still gives finite values.
     """
     n = A.shape[-1]
     zero = jnp.zeros(A.shape[:-2], A.dtype)

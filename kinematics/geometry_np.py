@@ -24,6 +24,51 @@ def axis_rotation(axis: int, angle_rad: np.ndarray | float) -> np.ndarray:
     return R
 
 
+AXIS_INDEX = {"X": 0, "Y": 1, "Z": 2}
+"""Coordinate axis names (as in BVH rotation channels and Euler orders) and their indices."""
+
+
+def matrix_from_euler(angles_deg: np.ndarray, order: str) -> np.ndarray:
+    """Rotation matrices from intrinsic Euler angles in degrees, as BVH rotation channels mean them.
+
+    `order` names the axes in channel order ("ZXY": `Rz(a0) @ Rx(a1) @ Ry(a2)`); any length from 0 to 3.
+    Shape: (..., len(order)) -> (..., 3, 3).
+    """
+    angles = np.deg2rad(np.asarray(angles_deg, dtype=np.float64))
+    if angles.shape[-1:] != (len(order),):
+        raise ValueError(f"matrix_from_euler: {angles.shape[-1]} angles for order {order!r}")
+    R = np.broadcast_to(np.eye(3), angles.shape[:-1] + (3, 3)).copy()
+    for k, axis in enumerate(order.upper()):
+        R = R @ axis_rotation(AXIS_INDEX[axis], angles[..., k])
+    return R
+
+
+def euler_from_matrix(R: np.ndarray, order: str) -> np.ndarray:
+    """Intrinsic Euler angles in degrees (three distinct axes, e.g. "ZXY") with `matrix_from_euler(a, order) == R`.
+
+    The middle angle lies in [-90, 90]; at gimbal lock (middle angle +-90) the last angle is set to 0.
+    Shape: (..., 3, 3) -> (..., 3).
+    """
+    order = order.upper()
+    if sorted(order) != ["X", "Y", "Z"]:
+        raise ValueError(f"euler_from_matrix: order must use X, Y and Z once each, got {order!r}")
+    R = np.asarray(R, dtype=np.float64)
+    i, j, k = (AXIS_INDEX[a] for a in order)
+    # Cyclic orders (XYZ, YZX, ZXY) have sign +1, the others -1 (the sign of the permutation).
+    s = 1.0 if (j - i) % 3 == 1 else -1.0
+    sin_b = np.clip(s * R[..., i, k], -1.0, 1.0)
+    b = np.arcsin(sin_b)
+    a = np.arctan2(-s * R[..., j, k], R[..., k, k])
+    c = np.arctan2(-s * R[..., i, j], R[..., i, i])
+    # Gimbal lock: only a + c (or a - c) is defined; put it all in a.
+    locked = np.abs(sin_b) > 1.0 - 1e-12
+    if np.any(locked):
+        a_locked = np.arctan2(s * R[..., k, j], R[..., j, j])
+        a = np.where(locked, a_locked, a)
+        c = np.where(locked, 0.0, c)
+    return np.rad2deg(np.stack([a, b, c], axis=-1))
+
+
 def rot_x(angle_rad: np.ndarray | float) -> np.ndarray:
     """Rotation about +x. Shape: (...) -> (..., 3, 3)."""
     return axis_rotation(0, angle_rad)

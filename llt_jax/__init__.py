@@ -2,9 +2,25 @@
 
 Markers on the shoes -> foot poses (`fit_feet`) -> features -> Lower Limb Transformer -> egocentric
 velocity and turn -> integrated trunk trajectory. Batching: geometry broadcasts over leading axes.
+The camera model and the marker layout are host-side NumPy descriptions shared by every stage.
+Three namespaces load on first use: `llt_jax.vision` (OpenCV front end), `llt_jax.recording` (RGB-D
+recordings, RealSense) and `llt_jax.checkpoint` (Orbax checkpoint I/O).
 """
 
-from . import vision as vision  # the OpenCV front end (numpy at this boundary)
+from kinematics._geometry import floor_frame as floor_frame
+from kinematics._geometry import invert_transform as invert_transform
+from kinematics._geometry import make_transform as make_transform
+from kinematics._geometry import matrix_from_rot6d as matrix_from_rot6d
+from kinematics._geometry import planar_pose as planar_pose
+from kinematics._geometry import rot6d_from_matrix as rot6d_from_matrix
+from kinematics._geometry import rot_z as rot_z
+from kinematics._geometry import safe_arctan2 as safe_arctan2
+from kinematics._geometry import safe_div as safe_div
+from kinematics._geometry import safe_norm as safe_norm
+from kinematics._geometry import safe_normalize as safe_normalize
+from kinematics._geometry import wrap_angle as wrap_angle
+from kinematics._geometry import yaw_of as yaw_of
+
 from ._camera import DEFAULT_MOUNT as DEFAULT_MOUNT
 from ._camera import PORTRAIT_ROLL_DEG as PORTRAIT_ROLL_DEG
 from ._camera import CameraRig as CameraRig
@@ -28,35 +44,11 @@ from ._model import LLTConfig as LLTConfig
 from ._model import LowerLimbTransformer as LowerLimbTransformer
 from ._model import init_model as init_model
 from ._model import load_model as load_model
-from ._numerics import safe_arctan2 as safe_arctan2
-from ._numerics import safe_div as safe_div
-from ._numerics import safe_norm as safe_norm
-from ._numerics import safe_normalize as safe_normalize
-from ._numerics import wrap_angle as wrap_angle
 from ._procrustes import FootFit as FootFit
 from ._procrustes import TemplateCalibration as TemplateCalibration
 from ._procrustes import calibrate_template as calibrate_template
 from ._procrustes import features_from_fit as features_from_fit
 from ._procrustes import fit_feet as fit_feet
-from ._recording import Frame as Frame
-from ._recording import FrameSource as FrameSource
-from ._recording import RecordingWriter as RecordingWriter
-from ._recording import open_recording as open_recording
-from ._recording import write_recording as write_recording
-from ._rotations import floor_frame as floor_frame
-from ._rotations import invert_transform as invert_transform
-from ._rotations import make_transform as make_transform
-from ._rotations import matrix_from_rot6d as matrix_from_rot6d
-from ._rotations import planar_pose as planar_pose
-from ._rotations import rot6d_from_matrix as rot6d_from_matrix
-from ._rotations import rot_2d as rot_2d
-from ._rotations import rot_z as rot_z
-from ._rotations import rotation_angle as rotation_angle
-from ._rotations import rotation_between as rotation_between
-from ._rotations import se2_from_xy_yaw as se2_from_xy_yaw
-from ._rotations import so3_exp as so3_exp
-from ._rotations import transform_points as transform_points
-from ._rotations import yaw_of as yaw_of
 from ._tracker import StreamingTracker as StreamingTracker
 from ._tracker import Tracker as Tracker
 from ._tracker import TrackerFrame as TrackerFrame
@@ -70,3 +62,30 @@ from ._trajectory import labels_from_trajectory as labels_from_trajectory
 from ._trajectory import smooth_heading as smooth_heading
 
 __version__ = "0.1.0"
+
+# The OpenCV front end, the recording readers and the checkpoint I/O load on first use, so that
+# `import llt_jax` loads no OpenCV, RealSense or Orbax: `llt_jax.vision.track_frame`,
+# `llt_jax.recording.open_recording`, `llt_jax.checkpoint.restore_params`, and the recording names below
+# as `llt_jax.Frame` etc.
+_LAZY_MODULES = ("vision", "recording", "checkpoint")
+_LAZY_NAMES = {
+    "Frame": "recording",
+    "FrameSource": "recording",
+    "RecordingWriter": "recording",
+    "open_recording": "recording",
+    "write_recording": "recording",
+}
+
+
+def __getattr__(name: str):
+    import importlib
+
+    if name in _LAZY_MODULES:
+        return importlib.import_module(f".{name}", __name__)
+    if name in _LAZY_NAMES:
+        return getattr(importlib.import_module(f".{_LAZY_NAMES[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_LAZY_MODULES, *_LAZY_NAMES})

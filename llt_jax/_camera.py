@@ -37,6 +37,26 @@ class Mount(NamedTuple):
         """The command line's `PITCH,FORWARD,ROLL` form."""
         return f"{self.pitch_down_deg:g},{self.forward_m:g},{self.roll_deg:g}"
 
+    @staticmethod
+    def parse(text: str, what: str = "--mount") -> Mount:
+        """`PITCH_DEG,FORWARD_M[,ROLL_DEG]` (roll defaults to `PORTRAIT_ROLL_DEG`), checked: pitch 0-90
+        degrees, forward within 0.5 m, roll within 180 degrees. Errors name `what`."""
+        try:
+            values = [float(v) for v in text.split(",")]
+            if len(values) not in (2, 3):
+                raise ValueError
+        except ValueError:
+            raise ValueError(
+                f"{what}: expected PITCH_DEG,FORWARD_M[,ROLL_DEG] such as 85,0.18,-90, got {text!r}"
+            ) from None
+        pitch, forward, roll = values if len(values) == 3 else (*values, PORTRAIT_ROLL_DEG)
+        if not (0.0 <= pitch <= 90.0 and -0.5 <= forward <= 0.5 and -180.0 <= roll <= 180.0):
+            raise ValueError(
+                f"{what}: pitch must be 0-90 degrees, forward within 0.5 m and roll within 180 degrees, "
+                f"got {text!r}"
+            )
+        return Mount(pitch, forward, roll)
+
 
 DEFAULT_MOUNT = Mount(pitch_down_deg=85.0, forward_m=0.18, roll_deg=PORTRAIT_ROLL_DEG)
 """The default mount: 0.10 m of suspension in front of the belt plus about 0.08 m from the hip joints to

@@ -23,7 +23,11 @@ TOLERANCE_LINEAR = (-0.20635, 0.16276)
 TOLERANCE_ANGULAR = (-0.32888, 0.25)
 MIN_SPEED_MPS = 0.1
 MIN_ANGULAR_RADPS = 0.1
-CLASSES = {"straight": 1, "left": 2, "right": 3}
+SEGMENT_NAMES = ("stand", "straight", "turn_left", "turn_right", "other")
+"""The session's `segment` classes (DESIGN.md, "Data contracts"), by their int8 code."""
+STAND, STRAIGHT, TURN_LEFT, TURN_RIGHT, OTHER = range(5)
+CLASSES = {"straight": STRAIGHT, "left": TURN_LEFT, "right": TURN_RIGHT}
+"""The motion classes of the per-class report and their segment codes."""
 PAPER = {
     "speed_mae_mps": 0.0288,
     "angular_mae_radps": 0.0234,

@@ -27,8 +27,18 @@ import jax.numpy as jnp
 from jax import Array
 from jax.typing import ArrayLike
 
-from ._numerics import safe_div
-from ._rotations import floor_frame, rot6d_from_matrix
+from kinematics._geometry import (
+    floor_frame,
+    rot6d_from_matrix,
+    safe_div,
+    soa_cross,
+    soa_dot,
+    soa_floor_axes,
+    soa_matrix_from_quat,
+    soa_matTvec,
+    soa_matvec,
+    soa_sub,
+)
 
 # Repeated squarings of the shifted Horn matrix: the sub-dominant eigenvector decays as
 # ratio^(2^k); 12 squarings reach float precision for marker triangles down to ~1 % aspect ratio.
@@ -48,55 +58,8 @@ class FootFit(NamedTuple):
     """Shape: (*batch, 2), metres: RMS distance of the visible markers from the fitted template; 0 if invisible."""
 
 
-# --- 3-vectors and 3x3 matrices as tuples of arrays over the batch (structure of arrays) ---
-# XLA lowers tiny batched matmuls on the CPU to slow library calls; written elementwise, the whole fit
-# fuses into a few loops over the batch.
-
-
-def _dot(u, v):
-    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
-
-
-def _sub(u, v):
-    return (u[0] - v[0], u[1] - v[1], u[2] - v[2])
-
-
-def _scale(u, s):
-    return (u[0] * s, u[1] * s, u[2] * s)
-
-
-def _cross(u, v):
-    return (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
-
-
-def _matvec(M, v):
-    return tuple(M[i][0] * v[0] + M[i][1] * v[1] + M[i][2] * v[2] for i in range(3))
-
-
-def _matTvec(M, v):
-    return tuple(M[0][i] * v[0] + M[1][i] * v[1] + M[2][i] * v[2] for i in range(3))
-
-
-def _normalize(u):
-    sq = _dot(u, u)
-    tiny = sq <= 1e-30
-    inv = jax.lax.rsqrt(jnp.where(tiny, 1.0, sq))
-    return tuple(jnp.where(tiny, 0.0, c * inv) for c in u)
-
-
 def _weighted_mean(p, w, W_inv):
     return tuple(sum(w[k] * p[k][i] for k in range(3)) * W_inv for i in range(3))
-
-
-def _floor_axes(n):
-    """Floor frame columns (x forward, y left, z = n) for the camera: the optical axis projected."""
-    n = _normalize(n)
-    fx = tuple(-n[2] * n[i] for i in range(3))
-    fx = (fx[0], fx[1], fx[2] + 1.0)  # e_z - (n . e_z) n
-    alt = (1.0 - n[0] * n[0], -n[0] * n[1], -n[0] * n[2])  # e_x projected, if looking straight along n
-    use_alt = _dot(fx, fx) < 1e-8
-    x = _normalize(tuple(jnp.where(use_alt, a, f) for a, f in zip(alt, fx, strict=True)))
-    return x, _cross(n, x), n
 
 
 def _quat_rotation(a, b, w, W_inv):
@@ -104,12 +67,12 @@ def _quat_rotation(a, b, w, W_inv):
     4x4 symmetric matrix, by repeated squaring. a, b: 3 markers of 3-vectors; w: 3 weights."""
     a_bar = _weighted_mean(a, w, W_inv)
     b_bar = _weighted_mean(b, w, W_inv)
-    ac, bc = _barrier(([_sub(a[k], a_bar) for k in range(3)], [_sub(b[k], b_bar) for k in range(3)]))
+    ac, bc = _barrier(([soa_sub(a[k], a_bar) for k in range(3)], [soa_sub(b[k], b_bar) for k in range(3)]))
     S = [[sum(w[k] * ac[k][i] * bc[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
     (Sxx, Sxy, Sxz), (Syx, Syy, Syz), (Szx, Szy, Szz) = S
     # Shift by an upper bound of the spectral radius, (|a|^2 + |b|^2) / 2 >= nuclear norm of S, so the
     # matrix is positive semi-definite and its top eigenvalue is the one of largest magnitude.
-    shift = 0.5 * sum(w[k] * (_dot(ac[k], ac[k]) + _dot(bc[k], bc[k])) for k in range(3))
+    shift = 0.5 * sum(w[k] * (soa_dot(ac[k], ac[k]) + soa_dot(bc[k], bc[k])) for k in range(3))
     (Sxx, Sxy, Sxz, Syx, Syy, Syz, Szx, Szy, Szz), shift = _barrier(
         ((Sxx, Sxy, Sxz, Syx, Syy, Syz, Szx, Szy, Szz), shift)
     )
@@ -152,25 +115,16 @@ def _quat_rotation(a, b, w, W_inv):
     return _barrier(tuple(c * inv for c in q))
 
 
-def _matrix_from_quat(q):
-    qw, qx, qy, qz = q
-    return (
-        (qw * qw + qx * qx - qy * qy - qz * qz, 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)),
-        (2 * (qx * qy + qw * qz), qw * qw - qx * qx + qy * qy - qz * qz, 2 * (qy * qz - qw * qx)),
-        (2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), qw * qw - qx * qx - qy * qy + qz * qz),
-    )
-
-
 def _refine_rotation(q, a, b, w, W_inv):
     """One Gauss-Newton step on SO(3) from R: R exp([omega]x) with (tr(C) I - C) omega = sum w a x (R^T b),
     C = sum w a a^T on centred points. Recovers the precision the 4x4 eigen-solve loses in float32."""
-    R = _matrix_from_quat(q)
+    R = soa_matrix_from_quat(q)
     a_bar = _weighted_mean(a, w, W_inv)
     b_bar = _weighted_mean(b, w, W_inv)
-    ac = [_sub(a[k], a_bar) for k in range(3)]
-    rb = [_matTvec(R, _sub(b[k], b_bar)) for k in range(3)]
+    ac = [soa_sub(a[k], a_bar) for k in range(3)]
+    rb = [soa_matTvec(R, soa_sub(b[k], b_bar)) for k in range(3)]
     ac, rb = _barrier((ac, rb))
-    g = [sum(w[k] * c[i] for k, c in enumerate(_cross(ac[k], rb[k]) for k in range(3))) for i in range(3)]
+    g = [sum(w[k] * c[i] for k, c in enumerate(soa_cross(ac[k], rb[k]) for k in range(3))) for i in range(3)]
     C = [[sum(w[k] * ac[k][i] * ac[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
     tr = C[0][0] + C[1][1] + C[2][2]
     H = [[(tr if i == j else 0.0) - C[i][j] for j in range(3)] for i in range(3)]
@@ -205,7 +159,7 @@ def _refine_rotation(q, a, b, w, W_inv):
         qz + qw * hz + qx * hy - qy * hx,
     )
     inv = jax.lax.rsqrt(sum(c * c for c in q))
-    return _matrix_from_quat(_barrier(tuple(c * inv for c in q)))
+    return soa_matrix_from_quat(_barrier(tuple(c * inv for c in q)))
 
 
 def _planar_fit(a, b, w, W_inv, F):
@@ -216,11 +170,11 @@ def _planar_fit(a, b, w, W_inv, F):
     columns (x, y, n) in the camera.
     """
     Fm = tuple(tuple(F[j][i] for j in range(3)) for i in range(3))  # rows: F as a matrix
-    b_floor = [_matTvec(Fm, b[k]) for k in range(3)]
+    b_floor = [soa_matTvec(Fm, b[k]) for k in range(3)]
     a_bar = _weighted_mean(a, w, W_inv)
     b_bar = _weighted_mean(b_floor, w, W_inv)
-    ac = [_sub(a[k], a_bar) for k in range(3)]
-    bc = [_sub(b_floor[k], b_bar) for k in range(3)]
+    ac = [soa_sub(a[k], a_bar) for k in range(3)]
+    bc = [soa_sub(b_floor[k], b_bar) for k in range(3)]
     C = sum(w[k] * (ac[k][0] * bc[k][0] + ac[k][1] * bc[k][1]) for k in range(3))
     D = sum(w[k] * (ac[k][0] * bc[k][1] - ac[k][1] * bc[k][0]) for k in range(3))
     # cos and sin of the best angle atan2(D, C), without trigonometry; angle 0 where undefined.
@@ -237,7 +191,7 @@ def _planar_fit(a, b, w, W_inv, F):
     col0 = tuple(F[0][i] * c + F[1][i] * s for i in range(3))
     col1 = tuple(-F[0][i] * s + F[1][i] * c for i in range(3))
     R = tuple((col0[i], col1[i], F[2][i]) for i in range(3))
-    t = _matvec(Fm, tau)
+    t = soa_matvec(Fm, tau)
     return R, t
 
 
@@ -286,15 +240,15 @@ _barrier.defvjp(_barrier_fwd, _barrier_bwd)
 
 
 def _sq_dist(u, v):
-    d = _sub(u, v)
-    return _dot(d, d)
+    d = soa_sub(u, v)
+    return soa_dot(d, d)
 
 
 def _height_sq(p):
     """Squared smallest height of the triangle p (zero for collinear points)."""
-    c = _cross(_sub(p[1], p[0]), _sub(p[2], p[0]))
+    c = soa_cross(soa_sub(p[1], p[0]), soa_sub(p[2], p[0]))
     longest = jnp.maximum(jnp.maximum(_sq_dist(p[0], p[1]), _sq_dist(p[0], p[2])), _sq_dist(p[1], p[2]))
-    return safe_div(_dot(c, c), longest)
+    return safe_div(soa_dot(c, c), longest)
 
 
 @partial(jax.jit, static_argnames=("max_residual", "min_separation"))
@@ -348,7 +302,7 @@ def fit_feet(
         w_user = [wu[k] for k in range(3)]
 
     a = [tuple(tm[k, i] for i in range(3)) for k in range(3)]
-    F = _floor_axes(tuple(nn[i] for i in range(3)))
+    F = soa_floor_axes(tuple(nn[i] for i in range(3)))
 
     # --- validity from the inputs alone (no gradients flow through these booleans) ---
     finite = [jnp.isfinite(m[k, 0]) & jnp.isfinite(m[k, 1]) & jnp.isfinite(m[k, 2]) for k in range(3)]
@@ -369,7 +323,7 @@ def fit_feet(
         & (_height_sq(a) >= min_sq)
     )
     # Two visible markers: the pair that excludes the hidden one; it must be apart in 3D and in the plane.
-    b_floor = [(_dot(b[k], F[0]), _dot(b[k], F[1])) for k in range(3)]
+    b_floor = [(soa_dot(b[k], F[0]), soa_dot(b[k], F[1])) for k in range(3)]
 
     def plane_sq(p, i, j):
         return (p[i][0] - p[j][0]) ** 2 + (p[i][1] - p[j][1]) ** 2
@@ -396,14 +350,14 @@ def fit_feet(
     origin = tuple(
         jnp.where(vis[0] | ~ok, b_safe[0][i], jnp.where(vis[1], b_safe[1][i], b_safe[2][i])) for i in range(3)
     )
-    b_rel = [_sub(b_safe[k], origin) for k in range(3)]
+    b_rel = [soa_sub(b_safe[k], origin) for k in range(3)]
     b_rel, origin, w, W_inv, F, ok, ok3, vis, count = _barrier(
         (b_rel, origin, w, W_inv, F, ok, ok3, vis, count)
     )
 
     R3 = _refine_rotation(_quat_rotation(a, b_rel, w, W_inv), a, b_rel, w, W_inv)
     a_bar = _weighted_mean(a, w, W_inv)
-    t3 = _sub(_weighted_mean(b_rel, w, W_inv), _matvec(R3, a_bar))
+    t3 = soa_sub(_weighted_mean(b_rel, w, W_inv), soa_matvec(R3, a_bar))
     R2, t2 = _planar_fit(a, b_rel, w, W_inv, F)
     R = tuple(tuple(jnp.where(ok3, R3[i][j], R2[i][j]) for j in range(3)) for i in range(3))
     t_rel = tuple(jnp.where(ok3, t3[i], t2[i]) for i in range(3))
@@ -413,7 +367,7 @@ def fit_feet(
     res = [
         jnp.where(
             vis[k] & ok,
-            _sq_dist(tuple(x + y for x, y in zip(_matvec(R, a[k]), t_rel, strict=True)), b_rel[k]),
+            _sq_dist(tuple(x + y for x, y in zip(soa_matvec(R, a[k]), t_rel, strict=True)), b_rel[k]),
             0.0,
         )
         for k in range(3)

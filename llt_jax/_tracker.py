@@ -37,10 +37,10 @@ from jax import Array
 from jax.typing import ArrayLike
 
 import kinematics as kin
+from kinematics._geometry import floor_frame, make_transform, rot_z
 
 from ._model import N_FEATURES
 from ._procrustes import features_from_fit, fit_feet
-from ._rotations import floor_frame, make_transform, rot_z
 from ._trajectory import integrate_labels
 
 
@@ -399,27 +399,48 @@ def track_batch(
 class StreamingTracker:
     """A convenience around `tracker_step` for live use: holds the state, takes timestamps in any epoch
     (float64 on the host; the jitted step sees seconds since the first frame, float32-safe) and runs the
-    OpenCV front end for raw RGB-D frames.
+    OpenCV front end (`llt_jax.vision`, loaded on the first `push_frame`) for raw RGB-D frames.
 
         stream = StreamingTracker(make_tracker(template, T_waist_camera, fps=30))
-        for frame in source:                 # llt_jax.FrameSource
+        for frame in source:                 # llt_jax.recording.FrameSource
             out = stream.push_frame(frame)   # TrackerFrame (JAX arrays), None for a late frame
     """
 
     def __init__(self, tracker: Tracker, vision_config: Any = None):
-        from . import vision
-
         self.tracker = tracker
         self.state = init_state(tracker)
-        # The tracker's arrays as constants of the compiled step: 10-20 % less latency at batch 1 than
-        # passing them as arguments (measured A/B here; XLA folds the parameter layouts).
+        # The tracker's arrays as constants of the compiled step rather than arguments: XLA folds their
+        # layouts, which lowers the per-frame latency at batch 1 (benchmarks/realtime.py measures it).
         self._step = jax.jit(functools.partial(_step, tracker))
+        self._template = np.asarray(tracker.template)  # for the front end's checks, copied once
         self.origin: float | None = None
         self.last_time: float | None = None  # seconds since `origin`, float64 on the host
         self.dropped = 0
-        self.vision_config = vision.TrackerConfig() if vision_config is None else vision_config
-        self.vision_state = vision.TrackerState.initial()
+        self._vision_config = vision_config
+        self._vision_state = None
         self.last_detection = None
+
+    @property
+    def vision_config(self):
+        """The front end's `vision.DetectorConfig` (its defaults unless given)."""
+        if self._vision_config is None:
+            from . import vision
+
+            self._vision_config = vision.DetectorConfig()
+        return self._vision_config
+
+    @property
+    def vision_state(self):
+        """The front end's `vision.DetectorState`, carried from frame to frame."""
+        if self._vision_state is None:
+            from . import vision
+
+            self._vision_state = vision.DetectorState.initial()
+        return self._vision_state
+
+    @vision_state.setter
+    def vision_state(self, state) -> None:
+        self._vision_state = state
 
     def push_markers(
         self, markers, marker_visible, floor_normal_camera, timestamp: float
@@ -440,18 +461,13 @@ class StreamingTracker:
         return out
 
     def push_frame(self, frame) -> TrackerFrame | None:
-        """One RGB-D `Frame`: the vision front end (markers), then `push_markers`. An unusable frame
-        counts as a frame with no markers seen (the trunk coasts, the feet are extrapolated)."""
+        """One RGB-D `Frame`: the vision front end (markers and the floor normal it used, NaN while none is
+        known: then the step takes the mount's), then `push_markers`. An unusable frame counts as a frame
+        with no markers seen (the trunk coasts, the feet are extrapolated)."""
         from . import vision
 
         det, self.vision_state = vision.track_frame(
-            frame, self.vision_state, self.vision_config, np.asarray(self.tracker.template)
+            frame, self.vision_state, self.vision_config, self._template
         )
         self.last_detection = det
-        normal = (
-            frame.floor_normal_camera
-            if frame.floor_normal_camera is not None
-            else self.vision_state.floor_normal
-        )
-        normal = np.full(3, np.nan, np.float32) if normal is None else np.asarray(normal, np.float32)
-        return self.push_markers(det.markers, det.marker_visible, normal, frame.timestamp)
+        return self.push_markers(det.markers, det.marker_visible, det.floor_normal_camera, frame.timestamp)

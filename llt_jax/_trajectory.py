@@ -12,8 +12,7 @@ import jax.numpy as jnp
 from jax import Array
 from jax.typing import ArrayLike
 
-from ._numerics import wrap_angle
-from ._rotations import planar_pose
+from kinematics._geometry import planar_pose, wrap_angle
 
 
 def smooth_heading(yaw: ArrayLike, window: int) -> Array:

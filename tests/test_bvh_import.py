@@ -1,4 +1,4 @@
-"""BVH clips into sessions (training/data/bvh_import.py): round trips through the writer in several dialects,
+"""BVH clips into sessions (training/data/bvh/): round trips through the writer in several dialects,
 joint-name conventions, units and axes, resampling, segment classes, the command, and the real clips.
 
 The round trips use a procedural walk built here from closed-form joint angles (a straight stretch, a
@@ -16,25 +16,14 @@ import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
 from kinematics import BvhSkeleton, matrix_from_euler, read_bvh, write_bvh
+from kinematics.geometry_np import matrix_from_quat, quat_from_matrix, slerp
 from llt_jax import integrate_labels, labels_from_trajectory
 from training.app.cli import main
-from training.data.bvh_import import (
-    STAND,
-    STRAIGHT,
-    TURN_LEFT,
-    TURN_RIGHT,
-    _up_rotation,
-    find_leg_joints,
-    heading_curve,
-    matrix_from_quat,
-    motion_from_clip,
-    quat_from_matrix,
-    resample_local_poses,
-    segment_classes,
-    session_from_bvh,
-    side_and_base,
-    slerp,
-)
+from training.data.bvh.batch import session_from_bvh
+from training.data.bvh.joints import find_leg_joints, side_and_base
+from training.data.bvh.motion import _up_rotation, motion_from_clip
+from training.data.bvh.resample import resample_local_poses
+from training.data.bvh.segments import STAND, STRAIGHT, TURN_LEFT, TURN_RIGHT, heading_curve, segment_classes
 from training.data.session import load_session
 
 DURATION = 4.0  # s; four whole strides at STRIDE_HZ, so the sway averages out
@@ -187,7 +176,8 @@ def test_round_trip_gives_the_waist_trajectory_legs_and_labels_back(tmp_path, di
     assert motion.num_frames == len(T_true)
     # Interpolation error of slerp/lerp between file frames shrinks with the square of the frame time.
     h2 = (30.0 / options["fps"]) ** 2
-    # Measured: 0.41 mm, 1.2e-3, 1.5 mm, 0.008 m/s and 0.8 mrad at 30 fps; a quarter of that at 60 fps.
+    # Each tolerance sits a third to a half above the error seen at 30 fps: loose enough for rounding,
+    # tight enough to catch a change of method.
     np.testing.assert_allclose(motion.T_world_waist[:, :3, 3], T_true[:, :3, 3], atol=6e-4 * h2)
     np.testing.assert_allclose(motion.T_world_waist[:, :3, :3], T_true[:, :3, :3], atol=1.6e-3 * h2)
     np.testing.assert_allclose(motion.legs_world, legs_true, atol=2e-3 * h2)

@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import llt_jax as L
+from training.data import simulated
 from training.sim import observe as cam
 from training.sim import simulator as sim
 
@@ -267,7 +268,7 @@ def test_fitting_the_observed_markers_recovers_the_true_feet():
 
     from llt_jax import fit_feet
 
-    s = sim.simulate_session(3, 0.5)
+    s = simulated.simulate_session(3, 0.5)
     fit = fit_feet(
         jnp.asarray(s["markers"]),
         jnp.asarray(s["marker_visible"]),

@@ -10,7 +10,7 @@ import pytest
 import kinematics as kin
 
 SK = kin.template_skeleton()
-POS_TOL_M = 1e-3  # the accuracy targets
+POS_TOL_M = 1e-3  # the accuracy targets of the leg IK (docs/kinematics.md)
 ROT_TOL_RAD = np.radians(0.5)
 
 

@@ -1,4 +1,4 @@
-"""The Lower Limb Transformer (issue 5): shapes, masking laws, finiteness, purity of the split apply."""
+"""The Lower Limb Transformer: shapes, masking laws, finiteness, purity of the split apply."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Rigid fits of the shoe markers (issue 2): recovery, noise against scipy, planar fit, degenerate input,
+"""Rigid fits of the shoe markers: recovery, noise against scipy, planar fit, degenerate input,
 equivariance, gradients, calibration."""
 
 from __future__ import annotations

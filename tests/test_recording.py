@@ -1,4 +1,4 @@
-"""RGB-D recordings: round trips through the folder and .npz formats, and bad input (llt_jax._recording)."""
+"""RGB-D recordings: round trips through the folder and .npz formats, and bad input (llt_jax.recording)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from llt_jax import vision
-from llt_jax._recording import (
+from llt_jax.recording import (
     ArraySource,
     FolderSource,
     FrameSource,
@@ -252,7 +252,7 @@ def test_realsense_recording(tmp_path):
 
 
 def test_align_depth_reprojects_a_plane():
-    from llt_jax._recording import align_depth
+    from llt_jax.recording import align_depth
 
     kd = np.array([50.0, 50.0, 16.0, 12.0])
     depth = np.full((24, 32), 1000, np.uint16)  # a wall 1 m in front of the depth camera

@@ -2,20 +2,33 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
 import llt_jax as L
 from llt_jax import vision
-from llt_jax._recording import ArraySource, open_recording
+from llt_jax.recording import ArraySource, open_recording
 from training.app.cli import main
 from training.data.session import load_session, save_session
-from training.sim.render import RenderConfig, camera_geometry, demo_session, render_frames, render_session
+from training.data.simulated import simulate_session
+from training.sim.observe import ObservationNoise
+from training.sim.render import RenderConfig, camera_geometry, render_frames, render_session
+
+# A short simulated walk: standing, then straight ahead (29 frames; 10 fps keeps the rendering cheap).
+PLAN = (("stand", 1.5, 0.0, 0.0), ("walk", 1.4, 1.1, 0.0))
 
 
 @pytest.fixture(scope="module")
 def session():
-    return demo_session(n_frames=24, fps=10.0)
+    """Observed without noise, so that its markers and floor normal are the exact geometry."""
+    return simulate_session(0, 1.0, fps=10.0, plan=PLAN, noise=ObservationNoise.ideal())
+
+
+def _frames(session, frames: slice) -> dict:
+    """`session` cut to `frames` (the per-frame arrays; the others unchanged)."""
+    n = len(session["timestamps"])
+    return {k: (v[frames] if v.ndim and v.shape[0] == n else v) for k, v in session.items()}
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +39,9 @@ def rendered(session):
 def test_geometry_matches_the_session(session):
     geo = camera_geometry(session)
     # markers in the camera frame are the template carried by the true foot poses
-    np.testing.assert_allclose(geo["markers"], session["markers"], atol=1e-5)
+    seen = session["marker_visible"]
+    assert seen.any()
+    np.testing.assert_allclose(geo["markers"][seen], session["markers"][seen], atol=1e-5)
     n = geo["floor"][:, :3]
     np.testing.assert_allclose(n, session["floor_normal_camera"], atol=1e-6)
     # the ankle (foot origin) is above the floor by the foot's world height
@@ -46,9 +61,7 @@ def test_images_and_ground_truth(session, rendered):
         p = gt["markers"][t, f, k]
         u, v = int(round(K[0] * p[0] / p[2] + K[2])), int(round(K[1] * p[1] / p[2] + K[3]))
         # some pixel near the centre (the centre itself may be on the shoe the sphere sits in) shows it
-        hsv = vision.cv2.cvtColor(
-            rendered["colour"][t, v - 3 : v + 4, u - 3 : u + 4], vision.cv2.COLOR_RGB2HSV
-        )
+        hsv = cv2.cvtColor(rendered["colour"][t, v - 3 : v + 4, u - 3 : u + 4], cv2.COLOR_RGB2HSV)
         want = L.DEFAULT_COLOURS[3 * f + k].hue
         off = np.abs((hsv[..., 0].astype(float) - want + 90) % 180 - 90)
         assert (off[hsv[..., 1] > 120] < 6).any(), (t, f, k, want)
@@ -75,19 +88,19 @@ def test_depth_is_realsense_like(session, rendered):
     assert 0.002 < holes.mean() < 0.35  # legs nearer than the 0.2 m minimum range have no depth
     # holes gather at depth edges: beside the shoes and legs far more often than on open floor
     objects = ((depth > 0) & (np.abs(depth - z_floor) > 0.03)).astype(np.uint8)
-    beside = (vision.cv2.dilate(objects, np.ones((9, 9), np.uint8)) > 0) & (objects == 0)
-    open_floor = vision.cv2.dilate(objects, np.ones((41, 41), np.uint8)) == 0
+    beside = (cv2.dilate(objects, np.ones((9, 9), np.uint8)) > 0) & (objects == 0)
+    open_floor = cv2.dilate(objects, np.ones((41, 41), np.uint8)) == 0
     assert holes[beside].mean() > 3 * holes[open_floor].mean()
 
 
 def test_motion_blur_only_where_a_foot_moves(session):
-    m, K = session["markers"], session["intrinsics"]
+    m, K = camera_geometry(session)["markers"], session["intrinsics"]
     u, v = K[0] * m[..., 0] / m[..., 2] + K[2], K[1] * m[..., 1] / m[..., 2] + K[3]
     in_view = ((u > 20) & (u < 620) & (v > 20) & (v < 460)).all(-1)[1:-1]  # (T - 2, 2) whole foot in view
     speed = np.linalg.norm(m[2:] - m[:-2], axis=-1).max(-1)  # (T - 2, 2)
     fast = int(np.argmax(np.where(in_view, speed, 0).max(-1))) + 1
     assert np.where(in_view, speed, 0).max() > 0.05
-    window = {k: (v[fast - 1 : fast + 2] if v.ndim and v.shape[0] == 24 else v) for k, v in session.items()}
+    window = _frames(session, slice(fast - 1, fast + 2))
     sharp = list(render_frames(window, RenderConfig(exposure_s=0.0, seed=1)))[1]
     blurred = list(render_frames(window, RenderConfig(exposure_s=0.03, seed=1)))[1]
     diff = np.abs(sharp.colour.astype(int) - blurred.colour.astype(int)).sum(-1) > 6
@@ -98,14 +111,14 @@ def test_motion_blur_only_where_a_foot_moves(session):
 
 
 def test_legs_world_occlude(session):
-    s = {k: v[:2] if v.ndim and v.shape[0] == 24 else v for k, v in session.items()}
+    s = _frames(session, slice(0, 2))
     before = next(iter(render_frames(s))).marker_pixels
     assert before[0, 0] > 0
     # a shin right in front of the left toe marker hides it
     geo = camera_geometry(s)
-    T_wc = s["T_world_waist"][0] @ s["T_waist_camera"]
-    toe_world = T_wc[:3, :3] @ geo["markers"][0, 0, 0] + T_wc[:3, 3]
-    cam_world = T_wc[:3, 3]
+    T_world_camera = s["T_world_waist"][0] @ s["T_waist_camera"]
+    toe_world = T_world_camera[:3, :3] @ geo["markers"][0, 0, 0] + T_world_camera[:3, 3]
+    cam_world = T_world_camera[:3, 3]
     legs = np.zeros((2, 2, 3, 3), np.float32)
     legs[:, :, 0] = cam_world + 0.5 * (toe_world - cam_world) + [0, 0, 0.1]
     legs[:, :, 1] = cam_world + 0.5 * (toe_world - cam_world)
@@ -116,7 +129,7 @@ def test_legs_world_occlude(session):
 
 
 def test_lighting_changes_exposure(session):
-    s = {k: v[:2] if v.ndim and v.shape[0] == 24 else v for k, v in session.items()}
+    s = _frames(session, slice(0, 2))
     s["timestamps"] = np.array([0.0, 4.5])
     steady = [f.colour.mean() for f in render_frames(s, RenderConfig(lighting_changes=False))]
     varied = [f.colour.mean() for f in render_frames(s, RenderConfig(lighting_changes=True))]
@@ -135,20 +148,23 @@ def test_tracker_meets_the_figures_on_a_rendered_recording(session, rendered):
         tracked.markers, tracked.marker_visible, gt["markers"], gt["marker_visible"], gt["marker_pixels"]
     )
     assert s.err_count >= 40
-    # the issue's figures (benchmarks/vision.py measures them on simulator and BVH recordings)
+    # the targets of docs/vision.md (benchmarks/vision.py measures them on simulator and BVH recordings)
     assert s.err_mm_p50 <= 5.0 and s.err_mm_p95 <= 15.0, s
     assert s.correct_identity >= 0.995 and s.reported_absent <= 0.005, s
-    assert s.recall > 0.8, s
+    # a standing foot's heel marker shows half its disc past the shoe: in the ground truth, too little
+    # for the detector
+    assert s.recall > 0.6, s
 
 
 def test_cli_render_then_markers(tmp_path, session):
-    short = {k: (v[:6] if v.ndim and v.shape[0] == 24 else v) for k, v in session.items()}
+    short = _frames(session, slice(0, 6))
     save_session(tmp_path / "s.npz", short)
     assert main(["render", str(tmp_path / "s.npz"), "--out", str(tmp_path / "rec"), "--no-blur"]) == 0
     src = open_recording(tmp_path / "rec")
     assert len(src) == 6 and src.image_size == (640, 480)
     assert "session.T_world_waist" in src.ground_truth and "marker_pixels" in src.ground_truth
-    # the standing calibration needs every marker in view; this rig hides the lateral ones
+    # the standing calibration needs every marker in view; the default mount sees the heel markers of
+    # standing feet at most half (docs/tracker.md, `llt demo`)
     out = tmp_path / "m.npz"
     assert main(["markers", str(tmp_path / "rec"), "--out", str(out), "--standing-seconds", "0.5"]) == 2
     assert not out.exists()
@@ -161,16 +177,21 @@ def test_cli_render_then_markers(tmp_path, session):
     np.testing.assert_array_equal(tracked["T_world_waist"], short["T_world_waist"])
     np.testing.assert_array_equal(tracked["template"], short["template"])
     visible = tracked["marker_visible"]
-    err = np.linalg.norm(tracked["markers"] - short["markers"], axis=-1)[visible]
+    truth = camera_geometry(short)["markers"]
+    err = np.linalg.norm(tracked["markers"] - truth, axis=-1)[visible]
     assert np.median(err) < 0.005
     assert main(["render", str(tmp_path / "missing.npz"), "--out", str(tmp_path / "x")]) == 2
 
 
 def test_standing_calibration_template(session):
-    """calibrate_template through the tracker, where the rig sees all six markers while standing."""
+    """calibrate_template through the tracker, on the true markers of the frames before the first step."""
     pytest.importorskip("llt_jax._procrustes")
-    truth = camera_geometry(session)["markers"][:10]
-    tmpl = vision.standing_template(truth, np.ones((10, 2, 3), bool), session["floor_normal_camera"][:10])
+    ankles = session["T_world_foot"][:, :, :3, 3]
+    still = int(np.argmax(np.abs(ankles - ankles[0]).max(axis=(1, 2)) > 1e-3))
+    assert still >= 5
+    truth = camera_geometry(session)["markers"][:still]
+    floor = session["floor_normal_camera"][:still]
+    tmpl = vision.standing_template(truth, np.ones((still, 2, 3), bool), floor)
     # the calibrated template has the session template's shape (distances between markers)
     want = np.linalg.norm(session["template"][:, :, None] - session["template"][:, None], axis=-1)
     have = np.linalg.norm(tmpl[:, :, None] - tmpl[:, None], axis=-1)

@@ -12,12 +12,13 @@ import pytest
 import llt_jax as L
 from training.app.cli import main
 from training.data import session as ses
+from training.data import simulated
 from training.sim import simulator as sim
 
 
 @pytest.fixture(scope="module")
 def session() -> dict[str, np.ndarray]:
-    return sim.simulate_session(9, minutes=0.2)
+    return simulated.simulate_session(9, minutes=0.2)
 
 
 def test_round_trip_and_deterministic_bytes(tmp_path, session):

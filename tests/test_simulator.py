@@ -7,8 +7,13 @@ import numpy as np
 import pytest
 
 from llt_jax import integrate_labels
+from training.data import simulated
 from training.data.session import load_session, save_session
 from training.sim import simulator as sim
+from training.sim.commands import STRAIGHT, integrate_path, sample_commands
+from training.sim.footsteps import HEEL_X, TOE_X, plan_footsteps
+from training.sim.gait_stats import measure_gait
+from training.sim.subject import cadence, sample_subject
 
 FPS = 25.0
 
@@ -27,7 +32,7 @@ def population() -> list[sim.Motion]:
 def _sole_points(motion: sim.Motion) -> np.ndarray:
     """World positions (T, 2, 2, 3) of the heel and toe-tip sole points (the rocker pivots)."""
     L, h = motion.subject["foot_length"], motion.subject["ankle_height"]
-    local = np.array([[sim.HEEL_X * L, 0.0, -h, 1.0], [sim.TOE_X * L, 0.0, -h, 1.0]])
+    local = np.array([[HEEL_X * L, 0.0, -h, 1.0], [TOE_X * L, 0.0, -h, 1.0]])
     return np.einsum("tfij,pj->tfpi", motion.T_world_foot, local)[..., :3]
 
 
@@ -72,13 +77,13 @@ def test_every_segment_class_in_ten_minutes(ten_minutes):
     minutes = np.bincount(seg, minlength=5) / FPS / 60.0
     assert seg.dtype == np.int8 and seg.shape == (int(10 * 60 * FPS),)
     assert (minutes > 0.1).all(), f"minutes per class {minutes}"
-    assert minutes[sim.STRAIGHT] == minutes.max()  # long straight stretches dominate
+    assert minutes[STRAIGHT] == minutes.max()  # long straight stretches dominate
 
 
 def test_commands_cover_what_people_do():
     rng = np.random.default_rng(3)
-    subject = sim.sample_subject(rng)
-    cmd = sim.sample_commands(rng, int(20 * 60 * FPS), FPS, subject)
+    subject = sample_subject(rng)
+    cmd = sample_commands(rng, int(20 * 60 * FPS), FPS, subject)
     speed = np.hypot(cmd.v_fwd, cmd.v_lat)
     assert cmd.v_fwd.max() > 1.6 and np.any((cmd.v_fwd > 0.3) & (cmd.v_fwd < 0.5))
     assert np.abs(cmd.omega).max() > np.deg2rad(75)
@@ -95,19 +100,19 @@ def test_commands_cover_what_people_do():
 
 
 def test_sharp_turns_and_cadence_follow_speed():
-    subject = sim.sample_subject(np.random.default_rng(0))
+    subject = sample_subject(np.random.default_rng(0))
     v = np.array([0.3, 0.8, 1.2, 1.8])
-    f = sim.cadence(v, subject)
+    f = cadence(v, subject)
     assert np.all(np.diff(f) > 0) and f.min() >= 1.4 and f.max() <= 2.4
 
 
 def test_footsteps_alternate_and_follow_the_path(ten_minutes):
     rng = np.random.default_rng(11)
-    subject = sim.sample_subject(rng)
+    subject = sample_subject(rng)
     n = int(3 * 60 * FPS)
-    cmd = sim.sample_commands(rng, n, FPS, subject)
-    path, psi = sim.integrate_path(cmd, FPS)
-    steps, periods = sim.plan_footsteps(path, psi, cmd, FPS, subject)
+    cmd = sample_commands(rng, n, FPS, subject)
+    path, psi = integrate_path(cmd, FPS)
+    steps, periods = plan_footsteps(path, psi, cmd, FPS, subject)
     real = np.isfinite(steps.t_on)
     on, foot = steps.t_on[real], steps.foot[real]
     assert np.all(np.diff(on) > 0)
@@ -128,9 +133,9 @@ def test_same_seed_same_motion_different_seed_different():
 
 
 def test_sessions_same_seed_identical_files(tmp_path):
-    a = sim.simulate_sessions(0.4, seed=21, sessions=2)
-    b = sim.simulate_sessions(0.4, seed=21, sessions=2)
-    c = sim.simulate_sessions(0.4, seed=22, sessions=2)
+    a = simulated.simulate_sessions(0.4, seed=21, sessions=2)
+    b = simulated.simulate_sessions(0.4, seed=21, sessions=2)
+    c = simulated.simulate_sessions(0.4, seed=22, sessions=2)
     assert len(a) == 2
     for key in a[0]:
         np.testing.assert_array_equal(a[0][key], b[0][key], err_msg=key)
@@ -146,7 +151,7 @@ def test_sessions_same_seed_identical_files(tmp_path):
 
 def test_labels_integrate_back_over_a_minute():
     """DESIGN.md "Labels": integrating the stored labels reproduces the stored waist path (< 1 mm)."""
-    (s,) = sim.simulate_sessions(1.0, seed=4)
+    (s,) = simulated.simulate_sessions(1.0, seed=4)
     dt = 1.0 / float(s["fps"])
     T = s["T_world_waist"].astype(np.float64)
     yaw0 = np.arctan2(T[0, 1, 0], T[0, 0, 0])
@@ -184,7 +189,7 @@ GAIT_REFERENCE = {
 
 
 def test_gait_statistics_match_real_walking(population):
-    stats = [sim.measure_gait(m) for m in population]
+    stats = [measure_gait(m) for m in population]
     assert all(s["strides"] >= 10 for s in stats)
     report = {}
     for key, (real, tol) in GAIT_REFERENCE.items():
@@ -198,7 +203,7 @@ def test_gait_statistics_match_real_walking(population):
 
 
 def test_pelvis_heading_sway_and_feet_relative_to_pelvis(population):
-    stats = [sim.measure_gait(m) for m in population]
+    stats = [measure_gait(m) for m in population]
     raw_p95 = np.median([s["raw_turn_rate_straight"][2] for s in stats])
     smooth_p95 = np.median([s["yaw_rate_straight"][2] for s in stats])
     assert 35.0 < raw_p95 < 100.0  # real: 69 deg/s (the stride's yaw sway in the raw rate)
@@ -214,7 +219,7 @@ def test_pelvis_heading_sway_and_feet_relative_to_pelvis(population):
 
 
 def test_sharp_turns_match_real_turn_profiles(ten_minutes, population):
-    turns = [sim.measure_gait(m)["sharp_turns"] for m in [ten_minutes, *population]]
+    turns = [measure_gait(m)["sharp_turns"] for m in [ten_minutes, *population]]
     turns = [t for t in turns if t["count"]]
     peak = np.median([t["peak_rate"][0] for t in turns])
     above = np.median([t["time_above_15"][0] for t in turns])

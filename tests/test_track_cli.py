@@ -14,7 +14,7 @@ import kinematics as kin
 from training.app.cli import main
 from training.app.stream import SCHEMA, parse_stream_url
 from training.data.session import save_session
-from training.sim.simulator import simulate_session
+from training.data.simulated import simulate_session
 
 
 @pytest.fixture(scope="module")
@@ -118,10 +118,12 @@ def test_stream_and_batch_runs_agree(tmp_path, session_file):
 
 
 def test_track_rendered_recording(tmp_path, capsys):
-    from llt_jax._recording import write_recording
-    from training.sim.render import RenderConfig, demo_session, render_session
+    from llt_jax.recording import write_recording
+    from training.sim.render import RenderConfig, render_session
 
-    s = demo_session(n_frames=70)  # stands for 1 s, then walks
+    # stands (the feet still for about 1 s), then walks; 72 frames at 30 fps
+    s = simulate_session(0, 1.0, fps=30.0, plan=(("stand", 1.5, 0.0, 0.0), ("walk", 0.9, 1.1, 0.0)))
+    n = len(s["timestamps"])
     r = render_session(s, RenderConfig(exposure_s=0.0))
     gt = dict(r["ground_truth"])
     gt.update({f"session.{k}": v for k, v in s.items()})
@@ -135,8 +137,8 @@ def test_track_rendered_recording(tmp_path, capsys):
         ground_truth=gt,
     )
     out = tmp_path / "out"
-    # this mount hides the lateral markers of standing feet, so the standing calibration cannot work: the
-    # command says so, and takes the template from a session instead
+    # the simulator's mount does not see the heel markers of standing feet, so the standing calibration
+    # cannot work: the command says so, and takes the template from a session instead
     assert main(["track", str(tmp_path / "rec.npz"), "--out", str(out), "--standing-seconds", "0.8"]) == 2
     assert "standing calibration" in capsys.readouterr().err
     save_session(tmp_path / "s.npz", s)
@@ -145,10 +147,10 @@ def test_track_rendered_recording(tmp_path, capsys):
     )
     assert code == 0
     track = np.load(out / "track.npz")
-    assert len(track["time"]) == 70 and np.all(track["fit_kind"][:20] > 0)  # both feet while standing
+    assert len(track["time"]) == n and np.all(track["fit_kind"][:20] > 0)  # both feet while standing
     assert (out / "evaluation.json").is_file()
     video = cv2.VideoCapture(str(out / "track.mp4"))
-    assert int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == 70
+    assert int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == n
     video.release()
 
 
@@ -170,7 +172,7 @@ def test_bad_inputs_are_named(tmp_path, session_file, capsys):
 
 
 def test_quick_demo_writes_the_report(tmp_path, capsys):
-    from training.sim.simulator import QUICK_PLAN
+    from training.sim.commands import QUICK_PLAN
 
     assert main(["demo", "--quick", "--out", str(tmp_path), "--workers", "2"]) == 0
     assert "report:" in capsys.readouterr().out
@@ -186,17 +188,32 @@ def test_quick_demo_writes_the_report(tmp_path, capsys):
 
 
 def test_mount_option_is_checked():
-    from llt_jax import mount_transform
-    from training.app.commands.track import _mount
+    from llt_jax import DEFAULT_MOUNT, Mount, mount_transform
+    from training.app.track import set_mount
 
-    np.testing.assert_allclose(_mount("80,0.15"), mount_transform(80.0, 0.15, roll_deg=-90.0), atol=1e-6)
-    np.testing.assert_allclose(_mount("80,0.15,0"), mount_transform(80.0, 0.15, roll_deg=0.0), atol=1e-6)
+    np.testing.assert_allclose(
+        Mount.parse("80,0.15").transform(), mount_transform(80.0, 0.15, roll_deg=-90.0)
+    )
+    np.testing.assert_allclose(
+        Mount.parse("80,0.15,0").transform(), mount_transform(80.0, 0.15, roll_deg=0.0)
+    )
+    assert Mount.parse(DEFAULT_MOUNT.text()) == DEFAULT_MOUNT
     with pytest.raises(ValueError, match="PITCH_DEG,FORWARD_M"):
-        _mount("85")
+        Mount.parse("85")
     with pytest.raises(ValueError, match="roll within 180"):
-        _mount("85,0.18,270")
+        Mount.parse("85,0.18,270")
     with pytest.raises(ValueError, match="0-90 degrees"):
-        _mount("120,0.1")
+        Mount.parse("120,0.1")
+    # a real recording's session does not know its mount: the default goes in; a simulated one keeps its own
+    real = {
+        "source": np.asarray('{"generator": "llt markers"}'),
+        "T_waist_camera": np.eye(4, dtype=np.float32),
+    }
+    assert set_mount(real, None) == DEFAULT_MOUNT.text()
+    np.testing.assert_allclose(real["T_waist_camera"], DEFAULT_MOUNT.transform(), atol=1e-6)
+    simulated = {"source": np.asarray('{"generator": "training.sim.simulator"}'), "T_waist_camera": np.eye(4)}
+    assert set_mount(simulated, None) is None
+    np.testing.assert_array_equal(simulated["T_waist_camera"], np.eye(4))
 
 
 def test_camera_panel_turns_forward_up():

@@ -11,7 +11,7 @@ import pytest
 
 import kinematics as kin
 import llt_jax as L
-from training.sim.simulator import simulate_session
+from training.data.simulated import simulate_session
 
 
 @pytest.fixture(scope="module")
@@ -215,7 +215,7 @@ def test_streaming_tracker_wrapper_and_errors(session, tracker):
 _COMPILE_COUNT = """
 import jax, numpy as np
 import llt_jax as L
-from training.sim.simulator import simulate_session
+from training.data.simulated import simulate_session
 compiles = []
 jax.monitoring.register_event_duration_secs_listener(
     lambda e, d, **k: compiles.append(e) if "backend_compile" in e else None

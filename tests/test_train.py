@@ -1,4 +1,4 @@
-"""The trainer (issue 5): smoke run, checkpoints (restore, checksum, config mismatch), resume after a kill,
+"""The trainer: smoke run, checkpoints (restore, checksum, config mismatch), resume after a kill,
 two devices, two processes on localhost. Tiny models and few steps; synthetic sessions from
 test_train_data, real simulator sessions where the command line reads files.
 """
@@ -144,7 +144,7 @@ def test_two_devices_give_the_same_result_as_one(frames, tmp_path):
 @pytest.fixture(scope="module")
 def session_dir(tmp_path_factory):
     from training.data.session import save_session
-    from training.sim.simulator import simulate_session
+    from training.data.simulated import simulate_session
 
     d = tmp_path_factory.mktemp("sessions")
     for i in range(3):
@@ -244,7 +244,7 @@ def tiny_checkpoint(frames, tmp_path_factory):
     return out
 
 
-def test_llt_evaluate_writes_the_issue_keys_and_plots(tiny_checkpoint, session_dir, tmp_path):
+def test_llt_evaluate_writes_the_report_keys_and_plots(tiny_checkpoint, session_dir, tmp_path):
     from training.app.cli import main
 
     report_path = tmp_path / "report.json"

@@ -1,4 +1,4 @@
-"""Windows, augmentation and losses of the trainer (issue 5), on small synthetic sessions.
+"""Windows, augmentation and losses of the trainer, on small synthetic sessions.
 
 `synthetic_session` builds a session whose feet swing periodically under a waist that walks with a
 known speed and turn rate, so its labels are exact; other test files import it from here.

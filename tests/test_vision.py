@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import subprocess
+import sys
 
 import cv2
 import numpy as np
@@ -10,7 +12,7 @@ import pytest
 
 import llt_jax as L
 from llt_jax import vision
-from llt_jax._recording import Frame
+from llt_jax.recording import Frame
 
 W, H = 640, 480
 K = np.array([500.0, 500.0, 320.0, 240.0], np.float32)
@@ -18,7 +20,7 @@ R = 0.012
 BACK_Z = 1.3  # a fronto-parallel "floor" behind everything; up = toward the camera
 UP = np.array([0.0, 0.0, -1.0], np.float32)
 # discs are flat: their centre is their surface
-FLAT = vision.TrackerConfig(depth_offset=0.0)
+FLAT = vision.DetectorConfig(depth_offset=0.0)
 
 
 def _rgb(hue, s=235, v=235):
@@ -55,7 +57,7 @@ def _discs(points, colours=L.DEFAULT_COLOURS, hue_shift=0.0, sat=235):
 
 def test_six_markers_found_and_back_projected():
     truth = _layout()
-    det, state = vision.track_frame(_frame(_discs(truth)), vision.TrackerState.initial(), FLAT)
+    det, state = vision.track_frame(_frame(_discs(truth)), vision.DetectorState.initial(), FLAT)
     assert det.problem == "" and det.marker_visible.all() and not det.ambiguous.any()
     err = np.linalg.norm(det.markers - truth, axis=-1)
     assert err.max() < 0.002, err  # 1 px is 1.8 mm here
@@ -65,7 +67,7 @@ def test_six_markers_found_and_back_projected():
 
 def test_sphere_depth_offset():
     truth = _layout()
-    det, _ = vision.track_frame(_frame(_discs(truth)), vision.TrackerState.initial())
+    det, _ = vision.track_frame(_frame(_discs(truth)), vision.DetectorState.initial())
     ray = truth / np.linalg.norm(truth, axis=-1, keepdims=True)
     # depth from the blob's core (inner 60 % of the radius), where a sphere is 0.9 r in front of its centre
     offset = 0.7 * np.sqrt(1 - 0.6**2 / 2) / np.sqrt(0.5)
@@ -80,7 +82,7 @@ def test_floor_patches_desaturated_and_oversized_blobs_are_not_markers():
     colour = frame.colour.copy()
     colour[380:470, 20:200] = _rgb(L.DEFAULT_COLOURS[4].hue)  # a big patch in the right lateral's colour
     frame = dataclasses.replace(frame, colour=colour)
-    det, _ = vision.track_frame(frame, vision.TrackerState.initial(), FLAT)
+    det, _ = vision.track_frame(frame, vision.DetectorState.initial(), FLAT)
     assert not det.marker_visible[0, 0]  # only the floor patch had its colour
     assert det.marker_visible.sum() == 5
     np.testing.assert_allclose(det.markers[det.marker_visible], truth[det.marker_visible], atol=0.002)
@@ -90,10 +92,10 @@ def test_two_candidates_resolved_by_the_previous_frame_or_dropped():
     truth = _layout()
     decoy = truth[0, 0] + np.array([0.2, 0.12, 0.05])
     frame = _frame(_discs(truth) + [(decoy, 0.0, 235)], t=0.04)
-    det, _ = vision.track_frame(frame, vision.TrackerState.initial(), FLAT)
+    det, _ = vision.track_frame(frame, vision.DetectorState.initial(), FLAT)
     assert not det.marker_visible[0, 0] and det.ambiguous[0, 0]  # no way to tell: invisible
     assert det.marker_visible.sum() == 5
-    state = vision.TrackerState.initial()
+    state = vision.DetectorState.initial()
     state = state._replace(
         last_position=np.where(np.eye(6, dtype=bool)[0].reshape(2, 3, 1), truth + 0.004, np.nan),
         last_time=np.where(np.eye(6, dtype=bool)[0].reshape(2, 3), 0.0, -np.inf),
@@ -108,26 +110,26 @@ def test_template_resolves_and_rejects_by_geometry():
     template = truth.astype(np.float32)  # distances are all that matter
     decoy = truth[0, 1] + np.array([0.0, 0.10, 0.05])
     det, _ = vision.track_frame(
-        _frame(_discs(truth) + [(decoy, 60.0, 235)]), vision.TrackerState.initial(), FLAT, template
+        _frame(_discs(truth) + [(decoy, 60.0, 235)]), vision.DetectorState.initial(), FLAT, template
     )
     assert det.marker_visible.all()
     np.testing.assert_allclose(det.markers, truth, atol=0.002)
     # a toe marker 8 cm from where the template puts it is dropped, the other two stay
     moved = truth.copy()
     moved[0, 0] += np.array([0.0, 0.08, 0.0])
-    det, _ = vision.track_frame(_frame(_discs(moved)), vision.TrackerState.initial(), FLAT, template)
+    det, _ = vision.track_frame(_frame(_discs(moved)), vision.DetectorState.initial(), FLAT, template)
     assert not det.marker_visible[0, 0] and det.marker_visible[0, 1:].all() and det.marker_visible[1].all()
 
 
 def test_a_marker_cannot_jump():
     truth = _layout()
-    state = vision.TrackerState(truth + np.array([0.0, 0.5, 0.0]), np.zeros((2, 3)))
+    state = vision.DetectorState(truth + np.array([0.0, 0.5, 0.0]), np.zeros((2, 3)))
     det, _ = vision.track_frame(_frame(_discs(truth), t=1 / 30), state, FLAT)
     assert not det.marker_visible.any()  # 0.5 m in a thirtieth of a second is faster than a foot
 
 
 def test_unusable_frame_gives_nothing_and_keeps_state():
-    state = vision.TrackerState(_layout(), np.zeros((2, 3)))
+    state = vision.DetectorState(_layout(), np.zeros((2, 3)))
     frame = Frame(3, 0.1, None, None, K, problem="colour image missing or unreadable")
     det, new_state = vision.track_frame(frame, state)
     assert det.problem == "colour image missing or unreadable"
@@ -138,7 +140,7 @@ def test_unusable_frame_gives_nothing_and_keeps_state():
 def test_calibrate_colours_learns_shifted_paint():
     truth = _layout()
     frames = [_frame(_discs(truth + 0.002 * i, hue_shift=12.0, sat=150), index=i, t=i / 30) for i in range(3)]
-    det, _ = vision.track_frame(frames[0], vision.TrackerState.initial(), FLAT)
+    det, _ = vision.track_frame(frames[0], vision.DetectorState.initial(), FLAT)
     assert det.marker_visible.sum() < 6  # the default thresholds miss hues 12 units off
     colours = vision.calibrate_colours(frames, FLAT)
     assert len(colours) == 6
@@ -146,7 +148,7 @@ def test_calibrate_colours_learns_shifted_paint():
         assert abs((c.hue - d.hue - 12.0 + 90) % 180 - 90) < 2.0
         assert c.s_min < 150
     det, _ = vision.track_frame(
-        frames[0], vision.TrackerState.initial(), dataclasses.replace(FLAT, colours=colours)
+        frames[0], vision.DetectorState.initial(), dataclasses.replace(FLAT, colours=colours)
     )
     assert det.marker_visible.all()
     np.testing.assert_allclose(det.markers, truth, atol=0.002)
@@ -177,6 +179,41 @@ def test_track_recording_estimates_floor_without_imu():
     tracked = vision.track_recording(frames, FLAT)
     assert tracked.marker_visible.all()
     np.testing.assert_allclose(tracked.floor_normal_camera, np.tile(UP, (3, 1)), atol=1e-3)
+    # an unusable first frame knows no normal yet; offline it takes the first estimate
+    bad = Frame(0, -1 / 30, None, None, K, problem="colour image missing or unreadable")
+    tracked = vision.track_recording([bad, *frames], FLAT)
+    np.testing.assert_array_equal(tracked.floor_normal_camera[0], tracked.floor_normal_camera[1])
+
+
+def test_the_detection_says_which_floor_normal_it_used():
+    truth = _layout()
+    imu = np.array([0.0, -0.6, -0.8], np.float32)
+    frame = dataclasses.replace(_frame(_discs(truth)), floor_normal_camera=imu)
+    det, state = vision.track_frame(frame, vision.DetectorState.initial(), FLAT)
+    np.testing.assert_array_equal(det.floor_normal_camera, imu)  # the IMU's, as given
+    assert det.floor_normal_camera.dtype == np.float32 and state.floor_normal is None
+    # without an IMU: unknown before the first usable frame, then estimated every `floor_every` frames
+    bad = Frame(0, 0.0, None, None, K, problem="depth image missing or unreadable")
+    det, state = vision.track_frame(bad, vision.DetectorState.initial(), FLAT)
+    assert det.floor_normal_camera.shape == (3,) and np.isnan(det.floor_normal_camera).all()
+    cfg = dataclasses.replace(FLAT, floor_every=2)
+    estimated_at = []
+    for i in range(1, 6):
+        frame = dataclasses.replace(_frame(_discs(truth), index=i, t=i / 30), floor_normal_camera=None)
+        det, state = vision.track_frame(frame, state, cfg)
+        estimated_at.append(state.floor_normal_frame)
+        np.testing.assert_array_equal(det.floor_normal_camera, state.floor_normal)
+        np.testing.assert_allclose(det.floor_normal_camera, UP, atol=1e-3)
+    assert estimated_at == [1, 1, 3, 3, 5]
+    det, _ = vision.track_frame(bad, state, cfg)  # an unusable frame keeps the last estimate
+    np.testing.assert_array_equal(det.floor_normal_camera, state.floor_normal)
+
+
+def test_import_llt_jax_loads_no_opencv():
+    code = "import sys, llt_jax; assert 'cv2' not in sys.modules and 'pyrealsense2' not in sys.modules"
+    subprocess.run([sys.executable, "-c", code], check=True)
+    assert L.vision.track_frame is vision.track_frame and L.open_recording is L.recording.open_recording
+    assert {"vision", "recording", "Frame"} <= set(dir(L))
 
 
 def test_score_markers_counts_identity_and_absence():

@@ -1,9 +1,9 @@
 """`llt demo`: the whole system on a simulated walk, from rendered RGB-D frames to the avatar, with a report.
 
 Steps (each timed): simulate a scripted walk (stand, straight, left turn, straight, right turn, straight,
-stand; `simulator.DEMO_PLAN`), render the waist camera's RGB-D frames (two processes), track the markers
-with the OpenCV front end, run the tracker (rigid fits -> LLT -> integrated trunk -> leg IK), measure the
-per-frame step latency, and write the video, plots and `report.html` / `report.md` with the figures next
+stand; `training.sim.commands.DEMO_PLAN`), render the waist camera's RGB-D frames (two processes), track the
+markers with the OpenCV front end, run the tracker (rigid fits -> LLT -> integrated trunk -> leg IK), measure
+the per-frame step latency, and write the video, plots and `report.html` / `report.md` with the figures next
 to the paper's.
 """
 
@@ -76,7 +76,7 @@ def frame_latency(stream, frames, steps: int | None = None, warmup: int = 0) -> 
         )
         b = time.perf_counter()
         ts = frame.timestamp + period * (i // len(frames))
-        jax.device_get(stream.push_markers(det.markers, det.marker_visible, frame.floor_normal_camera, ts))
+        jax.device_get(stream.push_markers(det.markers, det.marker_visible, det.floor_normal_camera, ts))
         c = time.perf_counter()
         if i >= warmup:
             vision_ms[i - warmup], step_ms[i - warmup] = 1e3 * (b - a), 1e3 * (c - b)
@@ -91,9 +91,10 @@ def run_demo(
 
     import llt_jax as L
     from llt_jax import vision
-    from llt_jax._recording import ArraySource
+    from llt_jax.recording import ArraySource
+    from training.data.simulated import simulate_session
+    from training.sim.commands import DEMO_PLAN, QUICK_PLAN
     from training.sim.render import RenderConfig, ground_truth
-    from training.sim.simulator import DEMO_PLAN, QUICK_PLAN, simulate_session
 
     out_dir.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
@@ -119,7 +120,7 @@ def run_demo(
         floor_normal_camera=session["floor_normal_camera"],
     )
     template, template_note = None, ""
-    tracked = vision.track_recording(iter(source), vision.TrackerConfig())
+    tracked = vision.track_recording(iter(source), vision.DetectorConfig())
     stand = int(2.5 * fps)
     try:
         template = vision.standing_template(

@@ -21,6 +21,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from kinematics.geometry_np import quat_from_matrix
 from training.data.session import json_safe
 
 SCHEMA = "llt-jax/avatar/1"
@@ -36,24 +37,8 @@ def parse_stream_url(url: str) -> tuple[str, int]:
 
 
 def _quaternion_wxyz(R: np.ndarray) -> list[float]:
-    """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix (Shepperd's method; numpy, no dispatch
-    cost per frame)."""
-    R = np.asarray(R, np.float64)
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    if tr > 0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
-    elif R[1, 1] > R[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
-    else:
-        s = 2.0 * np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
-    q = np.asarray(q) / np.linalg.norm(q)
-    return [float(v) for v in (q if q[0] >= 0 else -q)]
+    """Unit quaternion (w, x, y, z), w >= 0, of one rotation matrix, as JSON numbers."""
+    return [float(v) for v in quat_from_matrix(R)]
 
 
 def frame_message(frame: int, out, joint_names: Sequence[str]) -> dict:

@@ -68,6 +68,69 @@ def track_session(
     return tracker, {k: np.stack([np.asarray(getattr(r, k)) for r in rows]) for k in L.TrackerFrame._fields}
 
 
+MODEL_FPS = 25.0
+"""The rate the shipped model was trained at: the simulator's and the BVH importer's."""
+
+
+def mount_unknown(session: Mapping[str, np.ndarray]) -> bool:
+    """Whether the session's `T_waist_camera` is a guess: sessions that `llt markers` made from a real
+    recording (no ground truth) do not know their mount; simulated and rendered ones do."""
+    source = json.loads(str(session.get("source", "{}")) or "{}")
+    return source.get("generator") == "llt markers" and not source.get("ground_truth", False)
+
+
+def set_mount(session: dict[str, np.ndarray], mount: str | None) -> str | None:
+    """Put the `--mount PITCH,FORWARD[,ROLL]` (or, where the session does not know its mount,
+    `L.DEFAULT_MOUNT`) into the session; returns the mount text used, or None where the session's own
+    mount stays."""
+    if mount is None and not mount_unknown(session):
+        return None
+    text = mount or L.DEFAULT_MOUNT.text()
+    session["T_waist_camera"] = L.Mount.parse(text).transform().astype(np.float32)
+    return text
+
+
+def rate_warning(session: Mapping[str, np.ndarray], name: str, model_fps: float = MODEL_FPS) -> str | None:
+    """A warning where the session's rate is more than 5 % from the model's, else None."""
+    fps = float(session["fps"])
+    if abs(fps / model_fps - 1.0) <= 0.05:
+        return None
+    return (
+        f"warning: {name} runs at {fps:g} fps; the shipped model was trained at {model_fps:g} fps (its "
+        "50-frame window, per-frame turn and frame-to-frame foot differences assume that rate)"
+    )
+
+
+def live_sender(stream, joint_names: list[str], realtime: bool) -> Callable[[int, Any], None]:
+    """An `on_frame` for `track_session` that sends each frame to a `training.app.stream.UdpStream`,
+    paced to the session's clock when `realtime`."""
+    import time
+
+    from training.app.stream import frame_message
+
+    start: list[float | None] = [None]
+
+    def on_frame(i: int, out) -> None:
+        if realtime:
+            now = time.perf_counter()
+            if start[0] is None:
+                start[0] = now - float(out.time)
+            wait = start[0] + float(out.time) - now
+            if wait > 0:
+                time.sleep(wait)
+        stream.send(frame_message(i, out, joint_names))
+
+    return on_frame
+
+
+def tracked_part(session: Mapping[str, np.ndarray], frames: int) -> dict[str, np.ndarray]:
+    """The session's first `frames` frames (what an interrupted run tracked)."""
+    from training.sim.render import session_window
+
+    t = np.asarray(session["timestamps"], np.float64)
+    return session_window(session, 0.0, float(t[frames] - t[0]))
+
+
 def has_truth(session: Mapping[str, np.ndarray]) -> bool:
     return "labels" in session and "label_valid" in session and bool(np.any(session["label_valid"]))
 

@@ -14,15 +14,17 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
+from llt_jax._camera import project
+
 PANEL_H = 480
 AXIS_LENGTH = 0.06  # metres, drawn foot axes
 _FOOT_COLOURS = ((255, 140, 0), (0, 160, 255))  # RGB: left orange, right blue
 
 
 def _project(p_camera: np.ndarray, intrinsics: np.ndarray) -> np.ndarray:
-    fx, fy, cx, cy = (float(v) for v in intrinsics)
-    z = np.where(p_camera[..., 2] > 1e-3, p_camera[..., 2], np.nan)
-    return np.stack([fx * p_camera[..., 0] / z + cx, fy * p_camera[..., 1] / z + cy], -1)
+    """Pixels (..., 2) of camera-frame points; NaN for points less than 1 mm in front of the camera."""
+    uv, z = project(p_camera, intrinsics)
+    return np.where((z > 1e-3)[..., None], uv, np.nan)
 
 
 def _pt(uv) -> tuple[int, int] | None:

@@ -1,6 +1,6 @@
 """Session files: one recording (simulated or from motion capture) as a validated `.npz`.
 
-Format version 1 (notes/common.md, DESIGN.md "Data contracts"). T frames:
+Format version 1 (DESIGN.md, "Data contracts"). T frames:
 
 | key | shape, dtype |
 |---|---|
@@ -50,10 +50,10 @@ from typing import Any
 import numpy as np
 
 from llt_jax._camera import CameraRig
+from llt_jax._metrics import SEGMENT_NAMES
 from training.sim.observe import ObservationNoise, PosesLike, observe
 
 FORMAT_VERSION = 1
-SEGMENT_NAMES = ("stand", "straight", "turn_left", "turn_right", "other")
 
 # key -> (shape with "T" for the frame count, dtype kind). Strings are 0-d unicode arrays.
 _SPEC: dict[str, tuple[tuple[int | str, ...], str]] = {
@@ -272,13 +272,14 @@ _LABEL_BUCKET = 2048
 
 
 def _labels(T_world_waist: np.ndarray, fps: float, smoothing_window: int) -> tuple[np.ndarray, np.ndarray]:
+    """`labels` (T, 3) float32 and `label_valid` (T,) bool of the poses (T, 4, 4); the last frame has none."""
     import jax
     import jax.numpy as jnp
 
     from llt_jax import labels_from_trajectory
 
     # Labels of the stored float32 poses, computed in float64 and rounded once: integrating them back
-    # then reproduces the stored trajectory to well below a millimetre over many minutes.
+    # then reproduces the stored trajectory up to that one rounding, however long the session.
     # The eager JAX ops compile once per length, so the poses are padded (with copies of the last pose)
     # to a multiple of _LABEL_BUCKET frames. That changes nothing: a raw label uses frames i and i + 1,
     # and the smoothed heading pads its edges with the end value anyway. The last real frame is reset.

@@ -9,9 +9,9 @@ content and style from 001 without gaps. The rule, stratified by content and sty
 
 So every content x style cell puts a fifth of its clips (rounded down) into the test set, spread over the
 whole recording order rather than a block at the end (the last clips of some cells are the unusual
-turn-arounds, GAIT-STATS.md section 4, and a block would put them all on one side). On the 381 clips this
-gives 308 train and 73 test clips. The rule uses nothing but the name, so it is deterministic, needs no
-file of its own, and a clip keeps its side when clips are added.
+turn-arounds listed in section 4 of `../shared/data/bandai-walk/GAIT-STATS.md`, and a block would put them
+all on one side). docs/bvh.md tabulates the clips per cell and side. The rule uses nothing but the name, so
+it is deterministic, needs no file of its own, and a clip keeps its side when clips are added.
 
 Caveat: neighbouring clips of one cell were probably cut from the same take by the same actor, so test
 clips have close relatives in the training set; figures on this split measure generalisation to new

@@ -1,4 +1,4 @@
-"""Training windows from session files, and their augmentation (paper §3.2.3; issue 5).
+"""Training windows from session files, and their augmentation (paper §3.2.3).
 
 Sessions are concatenated into one `Frames` table on the host (numpy); a window is a start index into it
 (N consecutive frames of one session, never crossing a session boundary), so a data iterator is just a
@@ -110,7 +110,7 @@ def gather(frames: Frames, starts: np.ndarray, window: int) -> dict[str, np.ndar
 
 @dataclasses.dataclass(frozen=True)
 class AugmentConfig:
-    """Input noise and visibility augmentation (issue 5). Zero everything to switch it off."""
+    """Input noise and visibility augmentation. Zero everything to switch it off."""
 
     marker_noise_m: float = 0.003
     """Std of Gaussian noise added to every marker coordinate (metres)."""

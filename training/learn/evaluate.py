@@ -1,4 +1,4 @@
-"""Evaluation of a trained model on whole sessions (issue 5, DESIGN.md "Evaluation"), and its plots.
+"""Evaluation of a trained model on whole sessions (DESIGN.md, "Evaluation"), and its plots.
 
 Every frame gets the streaming estimate: the last frame's output of the window that ends there (the first
 N - 1 frames, which have no full window, take the first window's outputs). Features come from the
@@ -94,7 +94,8 @@ def evaluate_sessions(
     names: Sequence[str],
     progress: bool = True,
 ) -> tuple[dict[str, Any], list[np.ndarray]]:
-    """The report (JSON-ready dict with the issue's keys) and the per-session predictions."""
+    """The report (a JSON-ready dict: figures per class and of the trajectory, the tolerances, the paper's
+    figures, figures per session) and the per-session predictions (T, 3) each."""
     from tqdm.auto import tqdm
 
     preds, trajs = [], []
@@ -139,11 +140,9 @@ def plot_report(
     max_sessions: int = 3,
 ) -> list[pathlib.Path]:
     """Figure 7-like (speed and angular speed over time, integrated path against the truth) per session,
-    and Figure 8-like relative-error histograms per class with the tolerance bands. Returns the files."""
-    import matplotlib
+    and Figure 8-like relative-error histograms per class with the tolerance bands. Returns the files.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Each figure is drawn on its own Agg canvas, outside pyplot, so the caller's backend stays as it is."""
 
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -154,7 +153,7 @@ def plot_report(
         dt = session_dt(s)
         t = np.concatenate([[0.0], np.cumsum(dt)])[:-1]
         lab = np.asarray(s["labels"], np.float64)
-        fig, axes = plt.subplots(3, 1, figsize=(11, 9))
+        fig, axes = _figure(3, 1, figsize=(11, 9))
         axes[0].plot(t, np.linalg.norm(lab[:, :2], axis=-1), "k", lw=1, label="true")
         axes[0].plot(t, np.linalg.norm(pred[:, :2], axis=-1), "C1", lw=1, label="LLT")
         axes[0].set_ylabel("speed (m/s)")
@@ -178,14 +177,13 @@ def plot_report(
         fig.suptitle(pathlib.Path(name).name)
         fig.tight_layout()
         written.append(_save(fig, out_dir / f"figure7_{k:02d}_{pathlib.Path(name).stem}.png"))
-        plt.close(fig)
 
     lab = np.concatenate([s["labels"] for s in sessions]).astype(np.float64)
     pred = np.concatenate(preds).astype(np.float64)
     valid = np.concatenate([s["label_valid"] for s in sessions])
     seg = np.concatenate([s["segment"] for s in sessions])
     dt = np.concatenate([session_dt(s) for s in sessions])
-    fig, axes = plt.subplots(2, 3, figsize=(13, 6.5))
+    fig, axes = _figure(2, 3, figsize=(13, 6.5))
     for j, (cname, cls) in enumerate(CLASSES.items()):
         m = valid & (seg == cls)
         sp_t, sp_p = np.linalg.norm(lab[m, :2], axis=-1), np.linalg.norm(pred[m, :2], axis=-1)
@@ -196,8 +194,17 @@ def plot_report(
         _hist(axes[1, j], (om_p[ok] - om_t[ok]) / om_t[ok], TOLERANCE_ANGULAR, f"{cname}: angular speed")
     fig.tight_layout()
     written.append(_save(fig, out_dir / "figure8_relative_errors.png"))
-    plt.close(fig)
     return written
+
+
+def _figure(rows: int, cols: int, figsize: tuple[float, float]):
+    """A figure on its own Agg canvas (no pyplot, no backend switch) and its (rows, cols) axes."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(rows, cols)
 
 
 def _hist(ax, rel: np.ndarray, band: tuple[float, float], title: str) -> None:

@@ -31,13 +31,9 @@ import optax
 from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from llt_jax._model import (
+from llt_jax._model import LLTConfig, abstract_params, count_params, init_model, make_apply
+from llt_jax.checkpoint import (
     CHECKPOINT_FORMAT,
-    LLTConfig,
-    abstract_params,
-    count_params,
-    init_model,
-    make_apply,
     read_checkpoint_meta,
     restore_items,
     stored_model_config,
@@ -84,7 +80,8 @@ class TrainConfig:
 
 
 PRESETS = {
-    # Measured default: smaller lr with warm-up and cosine decay, larger batch (docs/training.md).
+    # Chosen over the paper's settings because it trained this model better (docs/training.md): a smaller
+    # lr with warm-up and cosine decay, and a larger batch.
     "default": TrainConfig(),
     # Paper §3.2.3: Adam, lr 1e-2, batch 32, up to 30 epochs with early stopping.
     "paper": TrainConfig(batch_size=32, learning_rate=1e-2, schedule="constant", warmup_steps=0, patience=5),
@@ -445,11 +442,12 @@ def train(
 
 
 def plot_learning_curves(log_path: str | os.PathLike, png_path: str | os.PathLike) -> None:
-    """Plot the JSON-lines log of `train` (losses and validation speed error over steps), atomically."""
-    import matplotlib
+    """Plot the JSON-lines log of `train` (losses and validation speed error over steps), atomically.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    The figure is drawn on its own Agg canvas, outside pyplot, so the caller's backend stays as it is.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     records = {}
     for line in pathlib.Path(log_path).read_text().splitlines():
@@ -457,7 +455,9 @@ def plot_learning_curves(log_path: str | os.PathLike, png_path: str | os.PathLik
             r = json.loads(line)
             records[r["step"]] = r  # a resumed run logs some steps again; keep the last
     steps = sorted(records)
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.5))
+    fig = Figure(figsize=(10, 3.5))
+    FigureCanvasAgg(fig)
+    ax1, ax2 = fig.subplots(1, 2)
     for key in ("train_loss", "val_loss", "train_drift_loss"):
         ys = [records[s].get(key) for s in steps]
         if any(y is not None and y > 0 for y in ys):
@@ -480,5 +480,4 @@ def plot_learning_curves(log_path: str | os.PathLike, png_path: str | os.PathLik
     png_path = pathlib.Path(png_path)
     tmp = png_path.with_name(png_path.name + ".tmp.png")
     fig.savefig(tmp, dpi=100)
-    plt.close(fig)
     os.replace(tmp, png_path)

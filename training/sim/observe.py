@@ -4,14 +4,17 @@ This module knows nothing about how the body moves. It takes poses (any `Motion`
 `T_world_waist` (T, 4, 4), `T_world_foot` (T, 2, 4, 4), `legs_world` (T, 2, 3, 3) = hip, knee, ankle per
 leg, and `fps`) and returns what the camera would report: marker positions in the camera frame, which of
 them were found, and the IMU floor normal. The procedural walker (`training.sim.simulator`) and real motion
-capture (BVH import) both go through `observe`.
+capture (BVH import, `training.data.bvh`) both go through `observe`. The camera itself (rig, mount,
+intrinsics, projection) is `llt_jax._camera`, the marker layout (template, normals) `llt_jax._markers`;
+this module adds what varies per session and what the sensor gets wrong.
 
 Public API:
 
 - `sample_rig(rng, base=None, pitch_down_deg, forward, roll_deg) -> CameraRig`: per-session jitter of the
   mount (`llt_jax.DEFAULT_MOUNT` by default) in pitch/roll/yaw (a few degrees), offset (centimetres) and
-  intrinsics (about 1 %). The rig itself, the mount and the projection are `llt_jax`'s camera model; the
-  marker layout (template, normals) is `llt_jax`'s marker layout.
+  intrinsics (about 1 %).
+- `segment_distance(p0, p1, q0, q1)` and `leg_occlusion(markers_camera, legs_camera, thigh_radius,
+  shank_radius)`: which markers a thigh or shank hides from the camera.
 - `ObservationNoise(...)`: frozen dataclass of the visibility and noise model parameters.
 - `observe(motion, template, rig, rng, noise=None) -> Observation(markers (T, 2, 3, 3) float32,
   marker_visible (T, 2, 3) bool, floor_normal_camera (T, 3) float32, markers_ideal (T, 2, 3, 3) float32,
@@ -242,11 +245,13 @@ def observe(
         )
     fps = float(motion.fps)
 
-    T_camera_world = invert_transform(T_world_waist @ np.asarray(rig.T_waist_camera, np.float64))  # (T, 4, 4)
+    T_world_camera = T_world_waist @ np.asarray(rig.T_waist_camera, np.float64)
+    T_camera_world = invert_transform(T_world_camera)  # (T, 4, 4)
     T_camera_foot = T_camera_world[:, None] @ T_world_foot  # (T, 2, 4, 4)
-    R_cf, t_cf = T_camera_foot[..., :3, :3], T_camera_foot[..., :3, 3]
-    markers = np.einsum("tfij,fmj->tfmi", R_cf, template) + t_cf[:, :, None, :]  # (T, 2, 3, 3)
-    normals = np.einsum("tfij,fmj->tfmi", R_cf, marker_normals())
+    R_camera_foot, t_camera_foot = T_camera_foot[..., :3, :3], T_camera_foot[..., :3, 3]
+    # marker centres (T, 2, 3, 3) and normals in the camera frame
+    markers = np.einsum("tfij,fmj->tfmi", R_camera_foot, template) + t_camera_foot[:, :, None, :]
+    normals = np.einsum("tfij,fmj->tfmi", R_camera_foot, marker_normals())
 
     uv, z = rig.project(markers)
     width, height = np.asarray(rig.image_size, np.float64)

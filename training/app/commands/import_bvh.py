@@ -100,7 +100,7 @@ def parse_joint_map(text: str | None) -> dict[str, str] | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from training.data.bvh_import import collect_bvh_files, import_files
+    from training.data.bvh.batch import collect_bvh_files, import_files
     from training.data.split import split_of
 
     if not args.fps > 0:

@@ -84,26 +84,23 @@ def run(args: argparse.Namespace) -> int:
 
 
 def session_from_recording(args: argparse.Namespace):
-    """Track a recording (`args.recording`, `args.standing_seconds`, `args.calibrate_colours`,
-    `args.template_from`) into a session dict. Returns (session, tracked, keep, ground_truth, template):
-    `tracked` is the `vision.TrackedRecording` of every frame, `keep` the frames the session holds."""
+    """`training.app.recording_session.session_from_recording` for the parsed flags (`args.recording`,
+    `args.standing_seconds`, `args.calibrate_colours`, `args.template_from`; shared with `llt track`),
+    printing the learnt colours and the unusable frames (stderr). Returns (session, tracked, keep,
+    ground_truth, template): `tracked` is the `vision.TrackedRecording` of every frame, `keep` the frames
+    the session holds."""
     import dataclasses
-    import itertools
-    import json
     import sys
 
-    import numpy as np
     from tqdm import tqdm
 
     from llt_jax import vision
-    from llt_jax._camera import mount_transform
-    from llt_jax._recording import open_recording
+    from training.app import recording_session as rs
     from training.data.session import load_session
 
-    config = vision.TrackerConfig()
+    config = vision.DetectorConfig()
     if args.calibrate_colours > 0:
-        with open_recording(args.recording) as source:
-            colours = vision.calibrate_colours(itertools.islice(iter(source), args.calibrate_colours), config)
+        colours = rs.calibrate_recording_colours(args.recording, args.calibrate_colours)
         config = dataclasses.replace(config, colours=colours)
         for c in colours:
             print(f"  {c.name}: hue {c.hue:.1f} +- {c.hue_tol:.1f}, s >= {c.s_min:.0f}, v >= {c.v_min:.0f}")
@@ -112,118 +109,18 @@ def session_from_recording(args: argparse.Namespace):
     if args.template_from:
         template = load_session(args.template_from)["template"]
 
-    with open_recording(args.recording) as source:
-        try:
-            total = len(source)
-        except TypeError:
-            total = None
-        first_t: list[float] = []
+    def progress(frames, total):
+        return tqdm(frames, total=total, desc=f"markers {args.recording}", unit="frame")
 
-        def frames():
-            for frame in tqdm(source, total=total, desc=f"markers {args.recording}", unit="frame"):
-                if not first_t and frame.usable:
-                    first_t.append(frame.timestamp)
-                yield frame
-
-        standing_frames = None
-        make_template = None
-        if template is None:
-            fps_guess = _fps_guess(source)
-            standing_frames = max(3, int(round(args.standing_seconds * fps_guess)))
-
-            def make_template(markers, visible, normals):
-                try:
-                    return vision.standing_template(markers, visible, normals)
-                except ValueError as err:
-                    raise ValueError(
-                        f"{args.recording}: standing calibration over the first {standing_frames} frames "
-                        f"failed: {err} (use --standing-seconds or --template-from)"
-                    ) from None
-
-        tracked = vision.track_recording(
-            frames(), config, template=template, template_after=standing_frames, make_template=make_template
+    try:
+        result = rs.session_from_recording(
+            args.recording,
+            config=config,
+            standing_seconds=args.standing_seconds,
+            template=template,
+            progress=progress,
+            warn=lambda line: print(line, file=sys.stderr),
         )
-        if template is None:
-            template = vision.standing_template(
-                tracked.markers[:standing_frames],
-                tracked.marker_visible[:standing_frames],
-                tracked.floor_normal_camera[:standing_frames],
-            )
-        gt = dict(source.ground_truth or {})
-        image_size = np.asarray(source.image_size, np.int32)
-        intrinsics = np.asarray(source.intrinsics, np.float32)
-
-    for index, problem in tracked.problems[:10]:
-        print(f"  frame {index}: {problem}", file=sys.stderr)
-    if len(tracked.problems) > 10:
-        print(f"  ... and {len(tracked.problems) - 10} more unusable frames", file=sys.stderr)
-
-    # a session needs strictly increasing timestamps: frames whose time went backwards are left out
-    t = tracked.timestamps
-    keep = np.isfinite(t)
-    last = -np.inf
-    for i in range(len(t)):
-        if keep[i] and t[i] <= last:
-            keep[i] = False
-        elif keep[i]:
-            last = t[i]
-    if not np.all(np.isfinite(tracked.floor_normal_camera[keep])):
-        raise ValueError(
-            f"{args.recording}: no floor normal (no IMU channel, and no floor found in the depth)"
-        )
-    n = int(keep.sum())
-    fps = float(1.0 / np.median(np.diff(t[keep]))) if n > 1 else 30.0
-    session = {
-        "format_version": np.asarray(1, np.int32),
-        "fps": np.asarray(fps, np.float32),
-        "timestamps": t[keep].astype(np.float64),
-        "markers": tracked.markers[keep],
-        "marker_visible": tracked.marker_visible[keep],
-        "template": np.asarray(template, np.float32),
-        "floor_normal_camera": tracked.floor_normal_camera[keep].astype(np.float32),
-        "intrinsics": intrinsics,
-        "image_size": image_size,
-        "depth_range": np.asarray(config.depth_range, np.float32),
-    }
-    truth = {k[len("session.") :]: v for k, v in gt.items() if k.startswith("session.")}
-    per_frame = {"T_world_waist", "T_world_foot", "labels", "label_valid", "segment", "legs_world"}
-    if truth:
-        for key in ("T_waist_camera", "label_heading", "subject", "depth_range", *per_frame):
-            if key in truth:
-                session[key] = truth[key][keep] if key in per_frame else truth[key]
-        source_info = json.loads(str(truth.get("source", "{}")))
-    else:  # a real recording: no ground truth, so no labels (label_valid all False)
-        session.update(
-            # unknown: the default rig's mount (`llt track --mount` replaces it)
-            T_waist_camera=mount_transform().astype(np.float32),
-            T_world_waist=np.tile(np.eye(4, dtype=np.float32), (n, 1, 1)),
-            T_world_foot=np.tile(np.eye(4, dtype=np.float32), (n, 2, 1, 1)),
-            labels=np.zeros((n, 3), np.float32),
-            label_valid=np.zeros(n, bool),
-            label_heading=np.asarray("raw"),
-            segment=np.full(n, 4, np.int8),
-            subject=np.asarray("{}"),
-        )
-        source_info = {}
-    source_info = {
-        "generator": "llt markers",
-        "recording": str(args.recording),
-        "ground_truth": bool(truth),
-        "frames_left_out": int((~keep).sum()),
-        "unusable_frames": len(tracked.problems),
-        "from": source_info,
-    }
-    session["source"] = np.asarray(json.dumps(source_info))
-    return session, tracked, keep, gt, template
-
-
-def _fps_guess(source) -> float:
-    import numpy as np
-
-    timestamps = getattr(source, "timestamps", None)
-    if timestamps is not None and len(timestamps) > 1:
-        dt = np.diff(np.asarray(timestamps, float))
-        dt = dt[dt > 0]
-        if len(dt):
-            return float(1.0 / np.median(dt))
-    return 30.0
+    except rs.StandingCalibrationError as err:
+        raise ValueError(f"{err} (use --standing-seconds or --template-from)") from None
+    return result.session, result.tracked, result.keep, result.ground_truth, result.template

@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from llt_jax._recording import RecordingWriter
+    from llt_jax.recording import RecordingWriter
     from training.data.session import load_session
     from training.sim.render import RenderConfig, ground_truth, render_frames, session_window
 

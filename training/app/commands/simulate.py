@@ -40,15 +40,15 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def _plot(path, first: dict, summary: dict) -> None:
     """A preview: the first session's path by segment class, its visibility over a minute, and totals."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     from training.data.session import SEGMENT_NAMES
 
-    fig, ax = plt.subplots(1, 3, figsize=(16, 5))
+    fig = Figure(figsize=(16, 5))
+    FigureCanvasAgg(fig)
+    ax = fig.subplots(1, 3)
     xy = first["T_world_waist"][:, :2, 3]
     seg = first["segment"]
     for k, name in enumerate(SEGMENT_NAMES):
@@ -78,7 +78,6 @@ def _plot(path, first: dict, summary: dict) -> None:
     )
     fig.tight_layout()
     fig.savefig(path, dpi=80)
-    plt.close(fig)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -90,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from training.data.session import SEGMENT_NAMES, save_session, session_stats
-    from training.sim.simulator import iter_sessions
+    from training.data.simulated import iter_sessions
 
     if not args.minutes > 0:
         raise ValueError(f"--minutes must be positive, got {args.minutes}")

@@ -66,31 +66,6 @@ def register(subparsers) -> argparse.ArgumentParser:
     return parser
 
 
-DEFAULT_MOUNT = "85,0.18,-90"  # training.sim.observe.CameraRig.default()
-MODEL_FPS = 25.0  # the simulator's and the BVH importer's rate, which the shipped model was trained at
-
-
-def _mount(text: str):
-    import numpy as np
-
-    from llt_jax._camera import PORTRAIT_ROLL_DEG, mount_transform
-
-    try:
-        values = [float(v) for v in text.split(",")]
-        if len(values) not in (2, 3):
-            raise ValueError
-    except ValueError:
-        raise ValueError(
-            f"--mount: expected PITCH_DEG,FORWARD_M[,ROLL_DEG] such as 85,0.18,-90, got {text!r}"
-        ) from None
-    pitch, forward, roll = values if len(values) == 3 else (*values, PORTRAIT_ROLL_DEG)
-    if not (0.0 <= pitch <= 90.0 and -0.5 <= forward <= 0.5 and -180.0 <= roll <= 180.0):
-        raise ValueError(
-            f"--mount: pitch must be 0-90 degrees, forward within 0.5 m and roll within 180 degrees, got {text!r}"
-        )
-    return mount_transform(pitch, forward, roll_deg=roll).astype(np.float32)
-
-
 def is_session_file(path: pathlib.Path) -> bool:
     import numpy as np
 
@@ -101,19 +76,30 @@ def is_session_file(path: pathlib.Path) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
     import sys
     import time
 
     import numpy as np
 
     import llt_jax as L
-    from training.app.track import evaluation, has_truth, track_session, write_track
+    from training.app.track import (
+        evaluation,
+        has_truth,
+        live_sender,
+        rate_warning,
+        set_mount,
+        skeleton_of,
+        track_session,
+        tracked_part,
+        write_track,
+    )
     from training.data.session import load_session
 
     path = pathlib.Path(args.input)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such session or recording")
+    if args.mount is not None:
+        L.Mount.parse(args.mount)  # a bad --mount is refused before the model loads
     model = L.load_model(args.checkpoint)
     colour_frames = None
     recording_only = [
@@ -135,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
         session = load_session(path)
         print(f"{path}: session of {len(session['timestamps'])} frames at {float(session['fps']):g} fps")
     else:
-        from llt_jax._recording import open_recording
+        from llt_jax.recording import open_recording
         from training.app.commands.markers import session_from_recording
 
         ns = argparse.Namespace(
@@ -164,43 +150,23 @@ def run(args: argparse.Namespace) -> int:
             colour_frames = colour_frames_gen()
     # A mount the session does not know (a real recording through `llt markers` or here): --mount or the
     # default rig's; a mount from the ground truth of a simulated or rendered session is kept unless --mount.
-    source_info = json.loads(str(session.get("source", "{}")) or "{}")
-    unknown_mount = source_info.get("generator") == "llt markers" and not source_info.get(
-        "ground_truth", False
-    )
-    if args.mount is not None or unknown_mount:
-        session["T_waist_camera"] = _mount(args.mount or DEFAULT_MOUNT)
+    mount = set_mount(session, args.mount)
+    if mount is not None:
         print(
-            f"camera mount: {args.mount or DEFAULT_MOUNT} (pitch down in degrees, metres in front of the hips, "
+            f"camera mount: {mount} (pitch down in degrees, metres in front of the hips, "
             "roll in degrees: -90 on its side, 0 landscape)"
         )
-    if abs(float(session["fps"]) / MODEL_FPS - 1.0) > 0.05:
-        print(
-            f"warning: {path} runs at {float(session['fps']):g} fps; the shipped model was trained at "
-            f"{MODEL_FPS:g} fps (its 50-frame window, per-frame turn and frame-to-frame foot differences assume "
-            "that rate)",
-            file=sys.stderr,
-        )
+    warning = rate_warning(session, str(path))
+    if warning:
+        print(warning, file=sys.stderr)
 
     on_frame = None
     stream = None
     if args.stream:
-        from training.app.stream import UdpStream, frame_message
-        from training.app.track import skeleton_of
+        from training.app.stream import UdpStream
 
         stream = UdpStream(args.stream)
-        names = list(skeleton_of(session).joint_names)
-        start = [None]
-
-        def on_frame(i, out):
-            if args.realtime:
-                now = time.perf_counter()
-                if start[0] is None:
-                    start[0] = now - float(out.time)
-                wait = start[0] + float(out.time) - now
-                if wait > 0:
-                    time.sleep(wait)
-            stream.send(frame_message(i, out, names))
+        on_frame = live_sender(stream, list(skeleton_of(session).joint_names), args.realtime)
 
     t0 = time.perf_counter()
     try:
@@ -213,10 +179,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"tracked {n} frames in {elapsed:.1f} s ({n / elapsed:.0f} frames/s, compilation included)")
     if n < len(session["timestamps"]):
         print(f"interrupted after {n} of {len(session['timestamps'])} frames: writing what was tracked")
-        from training.sim.render import session_window
-
-        t = np.asarray(session["timestamps"], np.float64)
-        session = session_window(session, 0.0, float(t[n] - t[0]))  # the first n frames
+        session = tracked_part(session, n)
     if stream is not None:
         failed = f" ({stream.failed} refused by the network)" if stream.failed else ""
         print(f"sent {stream.sent} frames to {args.stream}{failed}")
