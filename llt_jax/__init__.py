@@ -21,6 +21,7 @@ from kinematics._geometry import safe_normalize as safe_normalize
 from kinematics._geometry import wrap_angle as wrap_angle
 from kinematics._geometry import yaw_of as yaw_of
 
+from ._camera import CAMERA_FPS as CAMERA_FPS
 from ._camera import DEFAULT_MOUNT as DEFAULT_MOUNT
 from ._camera import PORTRAIT_ROLL_DEG as PORTRAIT_ROLL_DEG
 from ._camera import CameraRig as CameraRig
@@ -30,8 +31,8 @@ from ._camera import project as project
 from ._camera import unproject as unproject
 from ._markers import DEFAULT_COLOURS as DEFAULT_COLOURS
 from ._markers import DEFAULT_LAYOUT as DEFAULT_LAYOUT
-from ._markers import HEEL as HEEL
 from ._markers import LATERAL as LATERAL
+from ._markers import MEDIAL as MEDIAL
 from ._markers import TOE as TOE
 from ._markers import MarkerColour as MarkerColour
 from ._markers import MarkerLayout as MarkerLayout

@@ -58,9 +58,18 @@ class Mount(NamedTuple):
         return Mount(pitch, forward, roll)
 
 
-DEFAULT_MOUNT = Mount(pitch_down_deg=85.0, forward_m=0.18, roll_deg=PORTRAIT_ROLL_DEG)
-"""The default mount: 0.10 m of suspension in front of the belt plus about 0.08 m from the hip joints to
-the belt line, pitched 85 degrees down, on its side. Used where a recording does not know its mount."""
+DEFAULT_MOUNT = Mount(pitch_down_deg=85.0, forward_m=0.35, roll_deg=PORTRAIT_ROLL_DEG)
+"""The default mount: 0.35 m in front of the hip joints (a 0.27 m boom in front of the belt line, which is
+about 0.08 m ahead of the hip joints), pitched 85 degrees down, on its side. Chosen by the visibility
+study (docs/visibility.md): nearer the body, the wearer's knees and shins hide the feet in most walking
+frames. Used where a recording does not know its mount."""
+
+CAMERA_FPS = 30.0
+"""The frame rate sessions, recordings and the shipped model use by default: a RealSense camera's default
+(it has 15, 30, 60 and 90 fps modes, no 25)."""
+
+D455_FOV_DEG = (90.0, 65.0)
+"""The RealSense D455's colour field of view (horizontal, vertical), the default camera."""
 
 
 def mount_transform(
@@ -146,8 +155,8 @@ class CameraRig:
 
     @staticmethod
     def from_fov(
-        h_fov_deg: float = 69.0,
-        v_fov_deg: float = 42.0,
+        h_fov_deg: float = D455_FOV_DEG[0],
+        v_fov_deg: float = D455_FOV_DEG[1],
         width: int = 640,
         height: int = 480,
         depth_range: tuple[float, float] = (0.2, 3.0),
@@ -168,13 +177,9 @@ class CameraRig:
         height: float = 0.0,
         roll_deg: float = DEFAULT_MOUNT.roll_deg,
     ) -> CameraRig:
-        """RealSense D435-like: 640x480, 69 x 42 degree colour field of view, depth 0.2-3 m, on the
-        default mount (`DEFAULT_MOUNT`).
-
-        The field of view is the D435 colour sensor's 69 x 42 degrees; at 640x480 that means non-square
-        pixels (fx 466, fy 625). Use `from_fov(55, 42)` for square ones. Pitched 85 degrees down, the
-        standing feet's toe and lateral markers are in view; the heels are seen only when the foot is
-        ahead of the body (the paper, section 6).
+        """RealSense D455-like: 640x480, 90 x 65 degree colour field of view, depth 0.2-3 m, on the
+        default mount (`DEFAULT_MOUNT`). `from_fov(69, 42)` is a D435/D435i (non-square pixels at
+        640x480); docs/visibility.md compares the two.
         """
         return CameraRig.from_fov(
             T_waist_camera=mount_transform(pitch_down_deg, forward, 0.0, height, roll_deg=roll_deg)

@@ -15,8 +15,8 @@ import dataclasses
 import numpy as np
 
 FEET = ("left", "right")
-MARKERS = ("toe", "lateral", "heel")
-TOE, LATERAL, HEEL = 0, 1, 2
+MARKERS = ("toe tip", "medial ball", "lateral ball")
+TOE, MEDIAL, LATERAL = 0, 1, 2
 """Marker indices of the default layout, the same on both shoes."""
 
 
@@ -40,12 +40,12 @@ class MarkerColour:
 DEFAULT_COLOURS: tuple[MarkerColour, ...] = (
     # left shoe: toe, lateral, heel; right shoe: toe, lateral, heel. Hues 30 units (60 degrees) apart,
     # so every marker has its own colour and left and right never share one.
-    MarkerColour("left toe: red", 0.0),
-    MarkerColour("left lateral: green", 60.0),
-    MarkerColour("left heel: blue", 120.0),
-    MarkerColour("right toe: yellow", 30.0),
-    MarkerColour("right lateral: cyan", 90.0),
-    MarkerColour("right heel: magenta", 150.0),
+    MarkerColour("left toe tip: red", 0.0),
+    MarkerColour("left medial ball: green", 60.0),
+    MarkerColour("left lateral ball: blue", 120.0),
+    MarkerColour("right toe tip: yellow", 30.0),
+    MarkerColour("right medial ball: cyan", 90.0),
+    MarkerColour("right lateral ball: magenta", 150.0),
 )
 """The documented default colour set (docs/vision.md), in (foot, marker) order."""
 
@@ -61,25 +61,24 @@ class MarkerLayout:
       above_sole_m: (3,) metres above the floor with the foot flat.
       normals: (3, 3) outward surface normal under each marker (normalised on use).
       colours: six `MarkerColour`s in (foot, marker) order.
-      front, back: the markers that give the foot's heel-to-toe direction in the standing calibration.
-      ankle_from_back_m: where the ankle joint (which no camera sees) is from the `back` marker in the
-        flat foot frame: metres forward, toward the foot's lateral side, and up.
+
+    The standing calibration (`llt_jax.calibrate_template`) fits the layout's nominal shoe to the measured
+    markers, so any three markers that are not collinear in the floor plane work.
     """
 
     names: tuple[str, str, str] = MARKERS
-    along: tuple[float, float, float] = (0.55, 0.30, -0.22)
-    lateral_m: tuple[float, float, float] = (0.0, 0.050, 0.0)
-    above_sole_m: tuple[float, float, float] = (0.055, 0.045, 0.075)
-    normals: tuple[tuple[float, float, float], ...] = ((0.45, 0.0, 0.89), (0.0, 0.71, 0.71), (-0.70, 0.0, 0.71))
+    along: tuple[float, float, float] = (0.68, 0.42, 0.40)
+    lateral_m: tuple[float, float, float] = (0.0, -0.035, 0.043)
+    above_sole_m: tuple[float, float, float] = (0.04, 0.045, 0.045)
+    normals: tuple[tuple[float, float, float], ...] = ((0.6, 0.0, 0.8), (0.0, -0.6, 0.8), (0.0, 0.6, 0.8))
     colours: tuple[MarkerColour, ...] = DEFAULT_COLOURS
-    front: int = TOE
-    back: int = HEEL
-    ankle_from_back_m: tuple[float, float, float] = (0.07, 0.0, 0.03)
 
 
 DEFAULT_LAYOUT = MarkerLayout()
-"""Toe box (top, near the front), lateral mid-foot (5th metatarsal, upper edge of the sole) and the back
-of the heel counter (high)."""
+"""The forefoot triple: the top of the toe tip and the upper edges of the shoe over the medial and lateral
+ball of the foot (1st and 5th metatarsal heads). Chosen by the visibility study (docs/visibility.md): the
+forefoot is what a waist camera sees past the shin and knee of a walking body, standing and walking, and
+the triangle is wide enough for a well-conditioned 3-marker fit."""
 
 _MIRROR = np.array([1.0, -1.0, 1.0])
 
@@ -114,25 +113,19 @@ def marker_normals(layout: MarkerLayout = DEFAULT_LAYOUT) -> np.ndarray:
     return np.stack([left, left * _MIRROR])
 
 
-def shoe_shape(
-    template_foot: np.ndarray, ankle_height: float, layout: MarkerLayout = DEFAULT_LAYOUT
-) -> np.ndarray:
-    """The renderer's shoe: two ellipsoids (2, 2, 3) = (centre, semi-axes) each, in the foot frame, on
-    which the markers sit: a low, wide one for the sole and the forefoot (its top near the front and
-    lateral markers) and a narrow, taller one for the heel counter and the ankle collar (the back marker
-    on its back). Each is shrunk until every marker centre is on or outside its surface, so that at least
-    half of each marker shows."""
-    front = template_foot[layout.front]
-    back = template_foot[layout.back]
-    side = template_foot[[k for k in range(3) if k not in (layout.front, layout.back)][0]]
-    floor = -ankle_height
-    x0, x1 = back[0] - 0.01, front[0] + 0.04
-    top = max(front[2], side[2]) + 0.008
-    width = max(abs(side[1]), 0.03)
+def shoe_shape(template_foot: np.ndarray, ankle_height: float, foot_length: float = 0.26) -> np.ndarray:
+    """The renderer's shoe: two ellipsoids (2, 2, 3) = (centre, semi-axes) each, in the foot frame: a low,
+    wide one for the sole and the upper from heel to toe, and a narrow, taller one for the heel counter and
+    the ankle collar. The first is as wide and as high as the markers on it; each is shrunk until every
+    marker centre is on or outside its surface, so that at least half of each marker shows."""
+    L, floor = float(foot_length), -float(ankle_height)
+    x0, x1 = -0.22 * L, 0.78 * L
+    top = float(template_foot[:, 2].max()) + 0.008
+    width = max(float(np.abs(template_foot[:, 1]).max()), 0.035)
     sole_c = np.array([0.5 * (x0 + x1), 0.0, floor + 0.5 * (top - floor) * 0.7])
     sole_a = np.array([0.5 * (x1 - x0), width, 0.5 * (top - floor) * 1.3])
-    heel_c = np.array([back[0] + 0.05, 0.0, back[2] - 0.01])
-    heel_a = np.array([0.05, 0.75 * width, back[2] - floor + 0.01])
+    heel_c = np.array([x0 + 0.05, 0.0, floor + 0.06])
+    heel_a = np.array([0.05, 0.75 * width, 0.07])
     shapes = []
     for c, a in ((sole_c, sole_a), (heel_c, heel_a)):
         rho = np.sqrt(np.sum(((template_foot - c) / a) ** 2, -1))

@@ -30,6 +30,7 @@ from jax.typing import ArrayLike
 from kinematics._geometry import (
     floor_frame,
     rot6d_from_matrix,
+    rot_z,
     safe_div,
     soa_cross,
     soa_dot,
@@ -39,6 +40,8 @@ from kinematics._geometry import (
     soa_matvec,
     soa_sub,
 )
+
+from ._markers import DEFAULT_LAYOUT, MarkerLayout, shoe_template
 
 # Repeated squarings of the shifted Horn matrix: the sub-dominant eigenvector decays as
 # ratio^(2^k); 12 squarings reach float precision for marker triangles down to ~1 % aspect ratio.
@@ -425,16 +428,19 @@ def calibrate_template(
     marker_visible: ArrayLike,
     floor_normal_camera: ArrayLike,
     *,
-    ankle_from_heel: ArrayLike = (0.07, 0.0, 0.03),
+    layout: MarkerLayout = DEFAULT_LAYOUT,
+    foot_length: float = 0.26,
+    ankle_height: float = 0.09,
     min_frames: int = 3,
 ) -> TemplateCalibration:
     """The marker template of each foot from a standing segment (the paper's initial state, section 3.2.1).
 
     The user stands still with both feet flat. Each marker's position is the median over the frames in
-    which it was seen (robust to missing frames and outliers). The foot frame is then built from the
-    markers: z along the floor normal, x along the heel -> toe direction projected on the floor, and the
-    origin (the ankle joint, which the camera cannot see) at `ankle_from_heel` from the heel marker:
-    metres forward, toward the foot's lateral side, and up, in that flat foot frame.
+    which it was seen (robust to missing frames and outliers). The foot frame is then the flat-foot pose
+    that best carries the layout's nominal markers (`shoe_template(foot_length, ankle_height, layout)`)
+    onto the measured ones: z along the floor normal, the yaw about it by a least-squares fit in the floor
+    plane, and the origin (the ankle joint, which no camera sees) where the nominal shoe puts it. The
+    template is the measured markers in that frame, so the marker distances are the measured ones.
 
     Host-side (called once; not jitted). Raises ValueError naming the foot and marker seen in fewer than
     `min_frames` frames.
@@ -443,6 +449,7 @@ def calibrate_template(
       markers: (T, 2, 3, 3) camera-frame marker positions over the standing segment.
       marker_visible: (T, 2, 3) bool.
       floor_normal_camera: (3,) or (T, 3).
+      layout: the marker layout on the shoes; `foot_length`, `ankle_height`: the nominal shoe (metres).
     """
     markers = jnp.asarray(markers, jnp.float32)
     visible = jnp.asarray(marker_visible, bool) & jnp.all(jnp.isfinite(markers), -1)
@@ -457,21 +464,25 @@ def calibrate_template(
         for k in range(3):
             if int(counts[foot, k]) < min_frames:
                 raise ValueError(
-                    f"calibrate_template: {('left', 'right')[foot]} foot marker {k} was seen in "
-                    f"{int(counts[foot, k])} of {markers.shape[0]} frames; need at least {min_frames}. "
-                    "Stand still with both shoes in view for the first seconds."
+                    f"calibrate_template: {('left', 'right')[foot]} foot marker {k} "
+                    f"({layout.names[k]}) was seen in {int(counts[foot, k])} of {markers.shape[0]} frames; "
+                    f"need at least {min_frames}. Stand still with both shoes in view for the first seconds."
                 )
     med = jnp.nanmedian(jnp.where(visible[..., None], markers, jnp.nan), axis=0)  # (2, 3, 3)
     n = jnp.asarray(floor_normal_camera, jnp.float32)
     if n.ndim == 2:
         n = jnp.mean(n, 0)
     n = n / jnp.linalg.norm(n)
-    toe, heel = med[:, 0], med[:, 2]
-    F = floor_frame(jnp.broadcast_to(n, (2, 3)), toe - heel)  # (2, 3, 3), columns x, y, z in camera
-    off = jnp.asarray(ankle_from_heel, jnp.float32)
-    lateral = jnp.asarray([1.0, -1.0], jnp.float32)  # the left foot's lateral side is +y
-    off_feet = jnp.stack([off[0] * jnp.ones(2), off[1] * lateral, off[2] * jnp.ones(2)], -1)  # (2, 3)
-    ankle = heel + jnp.einsum("fij,fj->fi", F, off_feet)
+    nominal = jnp.asarray(shoe_template(foot_length, ankle_height, layout=layout), jnp.float32)  # (2, 3, 3)
+    F0 = floor_frame(jnp.broadcast_to(n, (2, 3)))  # (2, 3, 3): any floor basis, z = n
+    q = jnp.einsum("fji,fkj->fki", F0, med - jnp.mean(med, 1, keepdims=True))  # measured, floor basis
+    p = nominal - jnp.mean(nominal, 1, keepdims=True)  # nominal, flat foot frame
+    # 2-D Procrustes in the floor plane: the yaw that carries the nominal markers onto the measured ones.
+    cross = jnp.sum(p[..., 0] * q[..., 1] - p[..., 1] * q[..., 0], -1)
+    dot = jnp.sum(p[..., 0] * q[..., 0] + p[..., 1] * q[..., 1], -1)
+    R_floor_foot = rot_z(jnp.arctan2(cross, dot))  # (2, 3, 3)
+    F = F0 @ R_floor_foot  # columns: the foot's x, y, z in the camera frame
+    ankle = jnp.mean(med, 1) - jnp.einsum("fij,fj->fi", F, jnp.mean(nominal, 1))
     template = jnp.einsum("fji,fkj->fki", F, med - ankle[:, None, :])
     bottom = jnp.broadcast_to(jnp.asarray([0.0, 0.0, 0.0, 1.0]), (2, 1, 4))
     T = jnp.concatenate([jnp.concatenate([F, ankle[..., None]], -1), bottom], -2)

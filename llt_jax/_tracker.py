@@ -323,8 +323,8 @@ def tracker_step(
     return _step_jit(tracker, state, markers, marker_visible, floor_normal_camera, time)
 
 
-@functools.partial(jax.jit, static_argnames=("chunk",))
-def _batch(tracker: Tracker, markers, marker_visible, normals, times, chunk: int):
+@functools.partial(jax.jit, static_argnames=("chunk", "legs"))
+def _batch(tracker: Tracker, markers, marker_visible, normals, times, chunk: int, legs: bool = True):
     n, T = tracker.window, markers.shape[0]
     normal = _safe_normal(tracker, normals)
     features, visible, fit_kind, T_camera_foot = _features(tracker, markers, marker_visible, normal)
@@ -353,7 +353,11 @@ def _batch(tracker: Tracker, markers, marker_visible, normals, times, chunk: int
         return (extrapolation, q), (targets, q)
 
     start = init_state(tracker)
-    _, (targets, q) = jax.lax.scan(body, (start.extrapolation, start.q), (T_camera_foot, visible, times))
+    if legs:
+        _, (targets, q) = jax.lax.scan(body, (start.extrapolation, start.q), (T_camera_foot, visible, times))
+    else:  # the trunk only (evaluation): the neutral stance, no IK
+        targets = jnp.broadcast_to(tracker.Ts_neutral, (T, 2, 4, 4))
+        q = jnp.broadcast_to(start.q, (T, *start.q.shape))
     return TrackerFrame(
         time=times,
         labels=labels,
@@ -375,11 +379,13 @@ def track_batch(
     timestamps: ArrayLike,
     *,
     chunk: int = 256,
+    legs: bool = True,
 ) -> TrackerFrame:
     """A whole recording at once (offline): (T, 2, 3, 3), (T, 2, 3), (T, 3) or (3,), (T,) -> `TrackerFrame`
     with a leading time axis, equal to stepping `tracker_step` through the frames.
 
-    `chunk` windows go through the LLT together (memory: chunk x N x 2 x 9 floats)."""
+    `chunk` windows go through the LLT together (memory: chunk x N x 2 x 9 floats). `legs=False` skips
+    the feet and the leg IK (the neutral stance is returned): the trunk only, as evaluation needs."""
     markers, marker_visible, normals = _check_frame(markers, marker_visible, floor_normal_camera)
     if markers.ndim != 4:
         raise ValueError(f"markers must be (T, 2, 3, 3) for a batch, got {markers.shape}")
@@ -392,7 +398,7 @@ def track_batch(
         bad = int(np.flatnonzero(np.diff(times) < 0)[0]) + 1
         raise ValueError(f"timestamps go backwards at frame {bad} ({times[bad - 1]} -> {times[bad]} s)")
     return _batch(
-        tracker, markers, marker_visible, normals, jnp.asarray(times - times[0], jnp.float32), chunk
+        tracker, markers, marker_visible, normals, jnp.asarray(times - times[0], jnp.float32), chunk, legs
     )
 
 

@@ -215,7 +215,7 @@ def test_foot_frames_do_not_depend_on_the_dialect(tmp_path):
 
 def test_right_turn_and_floor_offset_and_unit_override(tmp_path):
     path = write_walk(tmp_path / "r.bvh", turn_deg=-90.0, lift=0.5, unit=0.01, fps=60)
-    motion = motion_from_clip(read_bvh(path))
+    motion = motion_from_clip(read_bvh(path), fps=25.0)
     assert abs(motion.source["floor_offset_m"] - 0.5) < 5e-5  # 5th percentile of the toes at 25 fps
     T_true, _ = truth_at_25fps(-90.0)
     np.testing.assert_allclose(motion.T_world_waist[:, :3, 3], T_true[:, :3, 3], atol=5e-4)
@@ -246,7 +246,7 @@ def test_session_from_bvh_is_a_valid_session_with_labels_of_its_waist(tmp_path):
     assert not np.array_equal(session["marker_visible"], other["marker_visible"]) or not np.array_equal(
         session["markers"], other["markers"]
     )
-    labels, valid = labels_from_trajectory(jnp.asarray(session["T_world_waist"]), 1.0 / 25.0)
+    labels, valid = labels_from_trajectory(jnp.asarray(session["T_world_waist"]), 1.0 / float(session["fps"]))
     np.testing.assert_allclose(session["labels"], np.asarray(labels), atol=1e-6)
     np.testing.assert_array_equal(session["label_valid"], np.asarray(valid))
     source = json.loads(str(session["source"]))

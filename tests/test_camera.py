@@ -55,13 +55,15 @@ def test_mount_axes_follow_opencv():
     np.testing.assert_allclose(T[:3, 3], [0.18, 0.0, 0.0])
 
 
-def test_default_rig_is_d435_like():
+def test_default_rig_is_d455_like():
     rig = L.CameraRig.default()
     fx, fy, cx, cy = rig.intrinsics
     w, h = rig.image_size
     assert (w, h) == (640, 480) and (cx, cy) == (320.0, 240.0)
-    assert np.isclose(np.degrees(2 * np.arctan(w / 2 / fx)), 69.0)
-    assert np.isclose(np.degrees(2 * np.arctan(h / 2 / fy)), 42.0)
+    assert np.isclose(np.degrees(2 * np.arctan(w / 2 / fx)), 90.0)
+    assert np.isclose(np.degrees(2 * np.arctan(h / 2 / fy)), 65.0)
+    d435 = L.CameraRig.from_fov(69.0, 42.0)
+    assert np.isclose(np.degrees(2 * np.arctan(w / 2 / d435.intrinsics[0])), 69.0)
     np.testing.assert_allclose(rig.depth_range, [0.2, 3.0])
     p = np.array([[0.1, -0.05, 0.8], [0.0, 0.0, 1.0]])
     uv, z = rig.project(p)
@@ -93,16 +95,20 @@ def test_template_layout_and_mirror():
     assert t.shape == (2, 3, 3)
     np.testing.assert_allclose(t[1], t[0] * [1, -1, 1])  # right = left mirrored in y
     for f, side in ((0, 1.0), (1, -1.0)):
-        assert t[f, L.TOE, 0] > t[f, L.LATERAL, 0] > 0 > t[f, L.HEEL, 0]  # toe front, heel back
-        assert side * t[f, L.LATERAL, 1] > 0.03  # lateral = outer side
+        assert t[f, L.TOE, 0] > t[f, L.MEDIAL, 0] > 0 and t[f, L.TOE, 0] > t[f, L.LATERAL, 0] > 0  # forefoot
+        assert side * t[f, L.LATERAL, 1] > 0.03 and side * t[f, L.MEDIAL, 1] < -0.03  # outer and inner side
         assert np.all(t[f, :, 2] > -0.1) and np.all(t[f, :, 2] < 0.0)  # on the shoe, above the floor
+    # the triangle is wide enough for a well-conditioned 3-marker fit: every side at least 6 cm
+    sides = np.linalg.norm(t[0][:, None] - t[0][None], axis=-1)[np.triu_indices(3, 1)]
+    assert sides.min() > 0.06, sides
     jittered = L.shoe_template(0.27, 0.1, np.random.default_rng(0), jitter=0.004)
     assert 0 < np.abs(jittered - t).max() <= 0.004
     n = L.marker_normals()
     np.testing.assert_allclose(np.linalg.norm(n, axis=-1), 1.0)
 
 
-def test_standing_feet_toe_and_lateral_markers_seen_heel_hidden_by_the_shank():
+def test_standing_feet_show_all_six_markers_to_the_default_rig():
+    """The standing calibration needs every marker in view while the wearer stands (paper section 3.2.1)."""
     m = _standing()
     obs = cam.observe(
         m,
@@ -111,16 +117,7 @@ def test_standing_feet_toe_and_lateral_markers_seen_heel_hidden_by_the_shank():
         np.random.default_rng(0),
         cam.ObservationNoise.ideal(),
     )
-    assert obs.marker_visible[:, :, L.TOE].all() and obs.marker_visible[:, :, L.LATERAL].all()
-    assert not obs.marker_visible[:, :, L.HEEL].any()  # behind the shank, as in the paper (section 6)
-    no_legs = cam.observe(
-        _standing(legs=False),
-        L.shoe_template(),
-        L.CameraRig.default(),
-        np.random.default_rng(0),
-        cam.ObservationNoise.ideal(),
-    )
-    assert no_legs.marker_visible[:, :, L.HEEL].all()  # the leg was the only reason
+    assert obs.marker_visible.all()
 
 
 def test_marker_behind_the_other_leg_is_invisible():
@@ -143,7 +140,7 @@ def test_marker_behind_the_other_leg_is_invisible():
     assert not after.marker_visible[:, 1, L.TOE].any()
     assert not after.in_view[:, 1, L.TOE].any()
     occluded = cam.leg_occlusion(
-        before.markers_ideal.astype(np.float64), np.zeros((4, 2, 3, 3)) + [0.0, 0.0, -5.0], 0.06, 0.045
+        before.markers_ideal.astype(np.float64), np.zeros((4, 2, 3, 3)) + [0.0, 0.0, -5.0], 0.08, 0.055
     )
     assert not occluded.any()  # legs far away hide nothing
 
@@ -185,7 +182,7 @@ def test_visible_markers_are_in_image_and_depth_range(walk):
     assert not (vis & ~obs.in_view).any()
     # Realistic, not ideal: some frames with all three markers, many with fewer than two.
     counts = vis.sum(-1)
-    assert 0.0 < np.mean(counts == 3) < 0.5 and 0.2 < np.mean(counts < 2) < 0.9
+    assert 0.0 < np.mean(counts == 3) < 0.9 and 0.05 < np.mean(counts < 2) < 0.9
     assert np.mean(counts >= 2) > 0.2
 
 
@@ -284,7 +281,10 @@ def test_fitting_the_observed_markers_recovers_the_true_feet():
     counts = s["marker_visible"].sum(-1)
     assert np.all((kind == 2) == (counts == 3))
     assert np.mean(kind == 1) > 0.15 and np.all(counts[kind == 1] == 2)
-    for k in (1, 2):  # 2 markers: planar fit (feet pitched in the rockers are its known error)
+    # 3 markers: the full fit is millimetre-exact. 2 markers: the planar fit takes the foot for flat, and the
+    # forefoot markers sit ~15 cm ahead of the ankle, so a pitched foot (heel and toe rockers) moves the
+    # ankle it reports by centimetres: its known error, and why the layout aims at 3-marker fits.
+    for k, max_t, max_deg in ((2, 0.006, 5.0), (1, 0.04, 15.0)):
         sel = kind == k
         assert sel.any()
-        assert np.median(err_t[sel]) < 0.006 and np.median(err_deg[sel]) < 5.0, k
+        assert np.median(err_t[sel]) < max_t and np.median(err_deg[sel]) < max_deg, (k, np.median(err_t[sel]))

@@ -300,8 +300,7 @@ def test_features_are_zero_where_invisible_and_in_the_floor_frame_on_request():
 
 def test_calibrate_template_from_a_standing_segment_with_missing_frames():
     rng = np.random.default_rng(3)
-    template = shoe_template()
-    template[:, 0, 1] = 0.0  # the calibration's convention: x runs from the heel marker to the toe marker
+    template = L.shoe_template()  # the nominal shoe of the default layout: the ankle is where it puts it
     F = np.asarray(L.floor_frame(UP_CAMERA), np.float64)
     yaw = np.array([0.15, -0.1])
     R = F @ np.asarray(L.rot_z(yaw), np.float64)
@@ -312,14 +311,18 @@ def test_calibrate_template_from_a_standing_segment_with_missing_frames():
     visible = rng.random((T, 2, 3)) > 0.2  # a fifth of the observations missing
     markers[~visible] = np.nan
     markers[5, 0, 0] += 0.3  # one outlier frame
-    # the true ankle, seen from the heel marker in the flat foot frame
-    heel = template[:, 2]
-    ankle_from_heel = -heel * np.array([[1.0, 1.0, 1.0], [1.0, -1.0, 1.0]])
-    cal = L.calibrate_template(markers, visible, UP_CAMERA, ankle_from_heel=tuple(ankle_from_heel[0]))
+    cal = L.calibrate_template(markers, visible, UP_CAMERA)
     np.testing.assert_allclose(cal.template, template, atol=2e-3)
     np.testing.assert_allclose(cal.T_camera_foot[:, :3, :3], R, atol=0.02)
     np.testing.assert_allclose(cal.T_camera_foot[:, :3, 3], t, atol=3e-3)
     assert cal.frames_used.shape == (2, 3)
+    # a real shoe differs from the nominal one: the template keeps the measured marker distances exactly
+    jittered = L.shoe_template(rng=np.random.default_rng(4), jitter=0.01)
+    still = apply(np.broadcast_to(R, (10, 2, 3, 3)), np.broadcast_to(t, (10, 2, 3)), jittered)
+    cal = L.calibrate_template(still, np.ones((10, 2, 3), bool), UP_CAMERA)
+    dist = lambda x: np.linalg.norm(np.asarray(x)[:, :, None] - np.asarray(x)[:, None], axis=-1)  # noqa: E731
+    np.testing.assert_allclose(dist(cal.template), dist(jittered), atol=1e-5)
+    np.testing.assert_allclose(cal.template[..., 2], jittered[..., 2], atol=0.012)  # flat: heights kept
 
 
 def test_calibrate_template_names_the_marker_that_was_never_seen():

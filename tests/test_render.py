@@ -163,11 +163,13 @@ def test_cli_render_then_markers(tmp_path, session):
     src = open_recording(tmp_path / "rec")
     assert len(src) == 6 and src.image_size == (640, 480)
     assert "session.T_world_waist" in src.ground_truth and "marker_pixels" in src.ground_truth
-    # the standing calibration needs every marker in view; the default mount sees the heel markers of
-    # standing feet at most half (docs/tracker.md, `llt demo`)
+    # the standing calibration from the rendered frames, through the vision front end: the default layout
+    # and mount see all six markers of standing feet; the template keeps the shoe's marker distances
     out = tmp_path / "m.npz"
-    assert main(["markers", str(tmp_path / "rec"), "--out", str(out), "--standing-seconds", "0.5"]) == 2
-    assert not out.exists()
+    assert main(["markers", str(tmp_path / "rec"), "--out", str(out), "--standing-seconds", "0.5"]) == 0
+    calibrated = load_session(out)["template"]
+    dist = lambda t: np.linalg.norm(t[:, :, None] - t[:, None], axis=-1)  # noqa: E731
+    np.testing.assert_allclose(dist(calibrated), dist(short["template"]), atol=0.006)
     code = main(
         ["markers", str(tmp_path / "rec"), "--out", str(out), "--template-from", str(tmp_path / "s.npz")]
     )

@@ -173,7 +173,9 @@ def test_labels_are_exactly_llt_jax_labels_of_the_stored_poses(session, window):
     T = session["T_world_waist"]
     got, valid = ses._labels(T, float(session["fps"]), window)
     with jax.enable_x64(True):
-        want, want_valid = labels_from_trajectory(jnp.asarray(T.astype(np.float64)), 1.0 / 25.0, window)
+        want, want_valid = labels_from_trajectory(
+            jnp.asarray(T.astype(np.float64)), 1.0 / float(session["fps"]), window
+        )
     np.testing.assert_array_equal(got, np.asarray(want, np.float32))
     np.testing.assert_array_equal(valid, np.asarray(want_valid))
     if window == 0:

@@ -20,7 +20,7 @@ from training.data.simulated import simulate_session
 @pytest.fixture(scope="module")
 def session_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("track") / "walk.npz"
-    save_session(path, simulate_session(21, 0.15))  # 9 s at 25 fps
+    save_session(path, simulate_session(21, 0.15))  # 9 s at 30 fps: 270 frames
     return path
 
 
@@ -58,14 +58,14 @@ def test_track_session_with_live_stream(tmp_path, session_file, capsys):
         assert code == 0, capsys.readouterr().err
         # every frame arrives (loopback, small datagrams); allow the thread a moment to drain the socket
         for _ in range(50):
-            if len(rx.messages) >= 225:
+            if len(rx.messages) >= 270:
                 break
             threading.Event().wait(0.05)
     finally:
         rx.close()
     track = np.load(out / "track.npz")
     n = len(track["time"])
-    assert n == 225 and len(rx.messages) == n
+    assert n == 270 and len(rx.messages) == n
     msgs = [json.loads(m.decode()) for m in rx.messages]
     assert all(m["schema"] == SCHEMA for m in msgs)
     assert [m["frame"] for m in msgs] == list(range(n))
@@ -115,6 +115,25 @@ def test_stream_and_batch_runs_agree(tmp_path, session_file):
     ta, tb = np.load(a / "track.npz"), np.load(b / "track.npz")
     np.testing.assert_allclose(ta["T_world_waist"], tb["T_world_waist"], atol=1e-4)
     assert not (a / "track.mp4").exists()
+    # the evaluation is causal, exactly as the tracker runs: `llt evaluate` gives `llt track`'s figures
+    assert (
+        main(["evaluate", "--data", str(session_file), "--json", str(tmp_path / "e.json"), "--no-progress"])
+        == 0
+    )
+    evaluated = json.loads((tmp_path / "e.json").read_text())
+    tracked = json.loads((a / "evaluation.json").read_text())
+    compared = 0
+    for name, figures in tracked["classes"].items():
+        for key, value in figures.items():
+            other = evaluated["classes"][name][key]
+            if value is None or other is None:
+                assert value is other, (name, key)
+                continue
+            assert abs(value - other) <= 1e-6, (name, key, value, other)
+            compared += 1
+    for key in ("ate_m", "drift_pct"):
+        assert abs(tracked["trajectory"][key] - evaluated["trajectory"][key]) <= 1e-6, key
+    assert compared >= 12
 
 
 def test_track_rendered_recording(tmp_path, capsys):
@@ -137,15 +156,9 @@ def test_track_rendered_recording(tmp_path, capsys):
         ground_truth=gt,
     )
     out = tmp_path / "out"
-    # the simulator's mount does not see the heel markers of standing feet, so the standing calibration
-    # cannot work: the command says so, and takes the template from a session instead
-    assert main(["track", str(tmp_path / "rec.npz"), "--out", str(out), "--standing-seconds", "0.8"]) == 2
-    assert "standing calibration" in capsys.readouterr().err
-    save_session(tmp_path / "s.npz", s)
-    code = main(
-        ["track", str(tmp_path / "rec.npz"), "--out", str(out), "--template-from", str(tmp_path / "s.npz")]
-    )
-    assert code == 0
+    # the standing calibration over the first 0.8 s, from the rendered frames (no template given)
+    assert main(["track", str(tmp_path / "rec.npz"), "--out", str(out), "--standing-seconds", "0.8"]) == 0
+    assert "standing calibration" not in capsys.readouterr().err
     track = np.load(out / "track.npz")
     assert len(track["time"]) == n and np.all(track["fit_kind"][:20] > 0)  # both feet while standing
     assert (out / "evaluation.json").is_file()
@@ -177,7 +190,7 @@ def test_quick_demo_writes_the_report(tmp_path, capsys):
     assert main(["demo", "--quick", "--out", str(tmp_path), "--workers", "2"]) == 0
     assert "report:" in capsys.readouterr().out
     figures = json.loads((tmp_path / "demo.json").read_text())
-    assert figures["frames"] == sum(round(seconds * 25) for _, seconds, _, _ in QUICK_PLAN)
+    assert figures["frames"] == sum(round(seconds * 30) for _, seconds, _, _ in QUICK_PLAN)
     assert figures["vision"]["correct_identity"] > 0.95
     for name in ("report.html", "report.md", "track.mp4", "keyframes.png", "avatar.bvh"):
         assert (tmp_path / name).is_file(), name

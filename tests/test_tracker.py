@@ -73,13 +73,15 @@ def test_stream_equals_batch_and_compiles_once(session, tracker):
     np.testing.assert_allclose(stream.Ts_world_foot[..., :3, :3], batch.Ts_world_foot[..., :3, :3], atol=5e-3)
     np.testing.assert_array_equal(stream.fit_kind, batch.fit_kind)
     assert int(state.frames) == len(times)
-    # the estimate is the shipped model's on the same windows as the offline evaluation's (causal part)
-    from training.learn.evaluate import predict_session
+    # the offline evaluation is causal: exactly the tracker's estimates, first frames included
+    from training.learn.evaluate import predict_session, session_dt
 
     apply_fn, params, config = L.load_model()
     offline = predict_session(apply_fn, params, config, session)
-    n = config.window
-    np.testing.assert_allclose(batch.labels[n - 1 :], offline[n - 1 :], atol=2e-5)
+    np.testing.assert_allclose(offline[:, :2], batch.labels[:, :2], atol=1e-6)
+    np.testing.assert_allclose(
+        offline[:, 2], np.asarray(batch.angular_speed) * session_dt(session), atol=1e-6
+    )
 
 
 def test_trajectory_follows_the_walk(session, tracker):

@@ -152,7 +152,7 @@ def test_calibrate_colours_learns_shifted_paint():
     )
     assert det.marker_visible.all()
     np.testing.assert_allclose(det.markers, truth, atol=0.002)
-    with pytest.raises(ValueError, match="'left toe: red' was not found"):
+    with pytest.raises(ValueError, match="'left toe tip: red' was not found"):
         vision.calibrate_colours([_frame(_discs(truth)[1:])], FLAT)
 
 

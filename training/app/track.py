@@ -68,8 +68,8 @@ def track_session(
     return tracker, {k: np.stack([np.asarray(getattr(r, k)) for r in rows]) for k in L.TrackerFrame._fields}
 
 
-MODEL_FPS = 25.0
-"""The rate the shipped model was trained at: the simulator's and the BVH importer's."""
+MODEL_FPS = 30.0
+"""The rate the shipped model was trained at (llt_jax/checkpoints/default/REPRODUCE.md)."""
 
 
 def mount_unknown(session: Mapping[str, np.ndarray]) -> bool:
@@ -135,22 +135,12 @@ def has_truth(session: Mapping[str, np.ndarray]) -> bool:
     return "labels" in session and "label_valid" in session and bool(np.any(session["label_valid"]))
 
 
-def scored_predictions(session: Mapping[str, np.ndarray], result: Mapping[str, np.ndarray]) -> np.ndarray:
-    """(T, 3) labels as the tracker integrated them: its turn is omega * dt (theta scaled by the real time
-    step), which equals the model's theta wherever no frame was dropped."""
-    from training.learn.evaluate import session_dt
-
-    pred = np.array(result["labels"], np.float64)
-    pred[:, 2] = np.asarray(result["angular_speed"], np.float64) * session_dt(dict(session))
-    return pred
-
-
 def evaluation(session: Mapping[str, np.ndarray], result: Mapping[str, np.ndarray]) -> dict[str, Any]:
     """DESIGN.md's figures of the tracker's estimates against the session's labels."""
-    from training.learn.evaluate import PAPER, session_dt
+    from training.learn.evaluate import PAPER, scored_predictions, session_dt
 
     dt = session_dt(dict(session))
-    pred = scored_predictions(session, result)
+    pred = scored_predictions(dict(session), dict(result))
     return {
         "classes": L.class_metrics(pred, session["labels"], session["label_valid"], session["segment"], dt),
         "trajectory": L.trajectory_metrics(pred, session["labels"], dt),
@@ -204,14 +194,14 @@ def write_track(
         out / "avatar.bvh", skeleton, result["q"], result["T_world_waist"], fps
     )
     if has_truth(session):
-        from training.learn.evaluate import plot_report
+        from training.learn.evaluate import plot_report, scored_predictions
 
         report = evaluation(session, result)
         write_json(out / "evaluation.json", report)
         written["evaluation"] = out / "evaluation.json"
         s = dict(session)
         plots = plot_report(
-            [s], [scored_predictions(session, result)], [pathlib.Path(source).stem], out / "plots"
+            [s], [scored_predictions(s, dict(result))], [pathlib.Path(source).stem], out / "plots"
         )
         for i, p in enumerate(plots):
             written[f"plot{i}"] = p

@@ -4,8 +4,8 @@ The simulator's twin of the BVH import (`training.data.bvh`): both turn a `Motio
 `training.data.session.build_session`. The motion and the camera draw from separate child streams of the
 seed, so changing the camera's noise model leaves the walk unchanged.
 
-Public API: `simulate_session(seed, minutes, fps=25.0, smoothing_window=0, noise=None, source_extra=None,
-plan=None) -> dict`, `simulate_sessions(minutes, seed, fps=25.0, sessions=1, smoothing_window=0,
+Public API: `simulate_session(seed, minutes, fps=30.0, smoothing_window=0, noise=None, source_extra=None,
+plan=None) -> dict`, `simulate_sessions(minutes, seed, fps=30.0, sessions=1, smoothing_window=0,
 noise=None) -> list[dict]` and `iter_sessions(...)` (the same, one session at a time).
 """
 
@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from llt_jax._camera import CAMERA_FPS
 from llt_jax._markers import shoe_template
 from training.data.session import build_session
 from training.sim.observe import ObservationNoise, sample_rig
@@ -26,7 +27,7 @@ from training.sim.simulator import SIMULATOR_VERSION, simulate_motion
 def simulate_session(
     seed: int | np.random.SeedSequence,
     minutes: float,
-    fps: float = 25.0,
+    fps: float = CAMERA_FPS,
     smoothing_window: int = 0,
     noise: Any = None,
     source_extra: dict[str, Any] | None = None,
@@ -63,7 +64,7 @@ def simulate_session(
 def iter_sessions(
     minutes: float,
     seed: int,
-    fps: float = 25.0,
+    fps: float = CAMERA_FPS,
     sessions: int = 1,
     smoothing_window: int = 0,
     noise: Any = None,
@@ -82,7 +83,7 @@ def iter_sessions(
 def simulate_sessions(
     minutes: float,
     seed: int,
-    fps: float = 25.0,
+    fps: float = CAMERA_FPS,
     sessions: int = 1,
     smoothing_window: int = 0,
     noise: Any = None,

@@ -7,12 +7,10 @@ markers through the same rigid fit as in training. Figures: `llt_jax._metrics`.
 
 from __future__ import annotations
 
-import functools
 import pathlib
 from collections.abc import Callable, Sequence
 from typing import Any
 
-import jax
 import numpy as np
 
 from llt_jax._metrics import (
@@ -28,11 +26,8 @@ from llt_jax._metrics import (
     trajectory_metrics,
 )
 from llt_jax._model import LLTConfig
-from training.data.windows import features_of
 
-FIT_CHUNK = 1024
-WINDOW_BATCH = 256
-_features = jax.jit(features_of)
+BUCKET = 1024
 
 
 def session_dt(session: dict[str, np.ndarray]) -> np.ndarray:
@@ -43,47 +38,45 @@ def session_dt(session: dict[str, np.ndarray]) -> np.ndarray:
     return dt
 
 
-def session_features(session: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Features (T, 2, 9) and visible (T, 2) of a whole session, fitted in fixed-size chunks (one compile)."""
-    keys = ("markers", "marker_visible", "floor_normal_camera")
-    t = len(session["markers"])
-    pad = (-t) % FIT_CHUNK
-    arrays = {k: np.concatenate([session[k], np.repeat(session[k][-1:], pad, 0)]) for k in keys}
-    arrays["marker_visible"][t:] = False
-    feats, vis = [], []
-    for i in range(0, t + pad, FIT_CHUNK):
-        chunk = {k: v[i : i + FIT_CHUNK] for k, v in arrays.items()}
-        chunk["template"] = np.broadcast_to(session["template"], (FIT_CHUNK, 2, 3, 3))
-        f, v = _features(chunk)
-        feats.append(np.asarray(f))
-        vis.append(np.asarray(v))
-    return np.concatenate(feats)[:t], np.concatenate(vis)[:t]
-
-
-@functools.partial(jax.jit, static_argnums=0)
-def _last_frames(apply_fn: Callable, params, feats, vis):
-    return apply_fn(params, feats, vis)
+def scored_predictions(session: dict[str, np.ndarray], out: Any) -> np.ndarray:
+    """(T, 3) labels as the tracker integrated them: its turn is omega * dt (theta scaled by the real time
+    step), which equals the model's theta wherever no frame was dropped. `out`: a `TrackerFrame` of the
+    whole session, or a mapping with its `labels` and `angular_speed`."""
+    get = out.get if isinstance(out, dict) else lambda k: getattr(out, k)
+    pred = np.array(get("labels"), np.float64)
+    pred[:, 2] = np.asarray(get("angular_speed"), np.float64) * session_dt(session)
+    return pred
 
 
 def predict_session(
     apply_fn: Callable, params: Any, config: LLTConfig, session: dict[str, np.ndarray]
 ) -> np.ndarray:
-    """Streaming predictions (T, 3) for every frame of a session."""
-    feats, vis = session_features(session)
-    n, t = config.window, len(feats)
-    if t < n:
-        raise ValueError(f"session has {t} frames, fewer than the model's window of {n}")
-    starts = np.arange(t - n + 1)
-    pred = np.zeros((t, 3), np.float32)
-    for i in range(0, len(starts), WINDOW_BATCH):
-        rows = starts[i : i + WINDOW_BATCH]
-        padded = np.pad(rows, (0, WINDOW_BATCH - len(rows)), mode="edge")
-        idx = padded[:, None] + np.arange(n)[None, :]
-        out = np.asarray(_last_frames(apply_fn, params, feats[idx], vis[idx]))[: len(rows)]
-        if i == 0:
-            pred[: n - 1] = out[0, : n - 1]
-        pred[rows + n - 1] = out[:, -1]
-    return pred
+    """Causal streaming predictions (T, 3) for every frame of a session, exactly as the tracker makes them
+    (`llt_jax.track_batch`: frame i's estimate uses frames up to i, the stream starting with a window of
+    invisible frames), so `llt evaluate` and `llt track` give the same figures on the same session."""
+    import llt_jax as L
+
+    if len(session["markers"]) < 2:
+        raise ValueError(f"session has {len(session['markers'])} frame(s); at least 2 are needed")
+    fps = float(session["fps"])
+    tracker = L.make_tracker(
+        session["template"], session["T_waist_camera"], fps=fps, model=(apply_fn, params, config)
+    )
+    # Sessions are padded at the end to a multiple of BUCKET frames (unseen feet, later frames), so that
+    # sessions of many lengths share a few compilations; a causal estimate never sees the padding.
+    t = len(session["markers"])
+    pad = (-t) % BUCKET
+    times = np.asarray(session["timestamps"], np.float64)
+    normals = np.asarray(session["floor_normal_camera"], np.float32)
+    out = L.track_batch(
+        tracker,
+        np.concatenate([session["markers"], np.zeros((pad, 2, 3, 3), np.float32)]),
+        np.concatenate([session["marker_visible"], np.zeros((pad, 2, 3), bool)]),
+        np.concatenate([normals, np.repeat(normals[-1:], pad, 0)]) if normals.ndim == 2 else normals,
+        np.concatenate([times, times[-1] + np.arange(1, pad + 1) / fps]),
+        legs=False,
+    )
+    return scored_predictions(session, {"labels": out.labels[:t], "angular_speed": out.angular_speed[:t]})
 
 
 def evaluate_sessions(

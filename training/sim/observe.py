@@ -32,7 +32,13 @@ import numpy as np
 
 from kinematics.geometry_np import invert_transform
 from llt_jax._camera import DEFAULT_MOUNT, CameraRig, mount_transform
-from llt_jax._markers import marker_normals
+from llt_jax._markers import DEFAULT_LAYOUT, MarkerLayout, marker_normals
+
+THIGH_RADIUS_M = 0.08
+SHANK_RADIUS_M = 0.055
+"""The leg capsules of the occlusion model (and of the renderer's trousers): anthropometric means for
+adults, a mid-thigh circumference near 50 cm and a calf near 37 cm tapering to about 22 cm at the ankle,
+in trousers. Thinner legs than these made every visibility figure optimistic."""
 
 
 class PosesLike(Protocol):
@@ -88,8 +94,8 @@ class ObservationNoise:
     """
 
     min_facing_cos: float = 0.1
-    thigh_radius: float = 0.06
-    shank_radius: float = 0.045
+    thigh_radius: float = THIGH_RADIUS_M
+    shank_radius: float = SHANK_RADIUS_M
     dropout: float = 0.03
     burst_rate_hz: float = 0.12
     burst_mean_frames: float = 5.0
@@ -215,6 +221,7 @@ def observe(
     rig: CameraRig,
     rng: np.random.Generator,
     noise: ObservationNoise | None = None,
+    layout: MarkerLayout = DEFAULT_LAYOUT,
 ) -> Observation:
     """Simulate the waist camera over a whole motion.
 
@@ -227,6 +234,7 @@ def observe(
       rng: numpy Generator; the only source of randomness.
       noise: the visibility and noise model; `ObservationNoise()` by default, `ObservationNoise.ideal()`
         for geometry only.
+      layout: the marker layout `template` was made from (its surface normals decide facing).
 
     A marker is visible when it projects inside the image, lies within `rig.depth_range`, faces the
     camera, is not behind a thigh or shank of either leg, and survives random dropouts, loss bursts and
@@ -251,7 +259,7 @@ def observe(
     R_camera_foot, t_camera_foot = T_camera_foot[..., :3, :3], T_camera_foot[..., :3, 3]
     # marker centres (T, 2, 3, 3) and normals in the camera frame
     markers = np.einsum("tfij,fmj->tfmi", R_camera_foot, template) + t_camera_foot[:, :, None, :]
-    normals = np.einsum("tfij,fmj->tfmi", R_camera_foot, marker_normals())
+    normals = np.einsum("tfij,fmj->tfmi", R_camera_foot, marker_normals(layout))
 
     uv, z = rig.project(markers)
     width, height = np.asarray(rig.image_size, np.float64)

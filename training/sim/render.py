@@ -39,6 +39,7 @@ from kinematics.geometry_np import invert_transform, transform_points
 from llt_jax._camera import project, unproject
 from llt_jax._markers import DEFAULT_COLOURS, MarkerColour, shoe_shape
 from training.sim.depth_noise import depth_camera
+from training.sim.observe import SHANK_RADIUS_M, THIGH_RADIUS_M
 from training.sim.raycast import Hits, Scene, cast_floor, cast_foot, cast_legs, depth_of
 from training.sim.shading import exposure_gain, floor_texture, hsv_rgb, shade
 
@@ -69,10 +70,10 @@ class RenderConfig:
     """Fraction of pixels that lose their depth at random (in small clumps)."""
     floor_texture_m: float = 4.0
     """Side of the (tiled) floor texture in metres."""
-    thigh_radius: float = 0.06
+    thigh_radius: float = THIGH_RADIUS_M
     thigh_start: float = 0.35
     """The trouser thigh is drawn from this fraction of the way from hip to knee."""
-    shank_radius: float = 0.045
+    shank_radius: float = SHANK_RADIUS_M
     """Trouser legs (capsules); the same radii as training.sim.observe's occlusion model. The shank stops
     4 cm above the ankle, inside the shoe's top."""
     seed: int = 0
@@ -256,7 +257,9 @@ def render_frames(
     dirs = (dirs / np.linalg.norm(dirs, axis=-1, keepdims=True)).astype(np.float32)
     template = session["template"].astype(np.float64)
     ankle_height = float(np.clip(np.percentile(session["T_world_foot"][:, :, 2, 3], 5), 0.05, 0.14))
-    shapes = [shoe_shape(template[f], ankle_height) for f in range(2)]
+    subject = json.loads(str(session.get("subject", "{}")) or "{}")
+    foot_length = float(subject.get("foot_length", 0.26))
+    shapes = [shoe_shape(template[f], ankle_height, foot_length) for f in range(2)]
     shoe_palette = np.array([[0.92, 0.92, 0.9], [0.25, 0.25, 0.27], [0.55, 0.55, 0.58], [0.38, 0.35, 0.5]])
     trouser_palette = np.array(
         [[0.2, 0.25, 0.45], [0.12, 0.12, 0.13], [0.55, 0.48, 0.35], [0.35, 0.35, 0.38]]

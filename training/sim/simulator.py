@@ -19,7 +19,7 @@ Pipeline (docs/simulator.md), one module per step:
 `training.sim.gait_stats.measure_gait(motion)` measures the result as ../shared/data/bandai-walk/GAIT-STATS.md
 measures the real clips.
 
-Public API: `Motion`, `simulate_motion(rng, minutes, fps=25.0, subject=None, plan=None) -> Motion`,
+Public API: `Motion`, `simulate_motion(rng, minutes, fps=30.0, subject=None, plan=None) -> Motion`,
 `SIMULATOR_VERSION`. Sessions (the walker seen by a sampled camera rig) are made by
 `training.data.simulated`.
 Batching: numpy over frames; float64 inside, poses returned as float64 (sessions store float32).
@@ -31,6 +31,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from llt_jax._camera import CAMERA_FPS
 from training.sim.body import leg_joints, pelvis_trajectory
 from training.sim.commands import classify_segments, integrate_path, sample_commands, scripted_commands
 from training.sim.footsteps import feet_trajectories, plan_footsteps
@@ -62,7 +63,7 @@ class Motion(NamedTuple):
 def simulate_motion(
     rng: np.random.Generator,
     minutes: float,
-    fps: float = 25.0,
+    fps: float = CAMERA_FPS,
     subject: dict[str, Any] | None = None,
     plan=None,
 ) -> Motion:

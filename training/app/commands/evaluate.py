@@ -47,8 +47,6 @@ def run(args: argparse.Namespace) -> int:
     import sys
     import tempfile
 
-    import jax
-
     from llt_jax import load_model
     from training.data.session import json_safe
     from training.data.windows import load_sessions
@@ -70,9 +68,7 @@ def run(args: argparse.Namespace) -> int:
     sessions, names = [sessions[i] for i in keep], [names[i] for i in keep]
     if not sessions:
         raise ValueError(f"no usable sessions in {' '.join(args.data)}")
-    report, preds = evaluate_sessions(
-        jax.jit(apply_fn), params, config, sessions, names, not args.no_progress
-    )
+    report, preds = evaluate_sessions(apply_fn, params, config, sessions, names, not args.no_progress)
     report["checkpoint"] = (
         os.fspath(args.checkpoint) if args.checkpoint else "shipped (llt_jax/checkpoints/default)"
     )

@@ -31,7 +31,7 @@ def register(subparsers) -> argparse.ArgumentParser:
         "inputs", nargs="+", metavar="FILES_OR_DIRS", help="BVH files, or folders searched for *.bvh"
     )
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder for the session files")
-    parser.add_argument("--fps", type=float, default=25.0, help="session frame rate (default: 25)")
+    parser.add_argument("--fps", type=float, default=30.0, help="session frame rate (default: 30, a RealSense camera's default)")
     parser.add_argument(
         "--seed", type=int, default=0, help="seed of the camera rig, markers and noise (default: 0)"
     )
@@ -63,6 +63,11 @@ def register(subparsers) -> argparse.ArgumentParser:
         choices=["all", "train", "test"],
         default="all",
         help="bandai-walk only: import the train or test clips of the real-data split (training/data/split.py)",
+    )
+    parser.add_argument(
+        "--mirror",
+        action="store_true",
+        help="also write each clip's left-right mirror image (<name>_mirrored.npz; labels exact): training data",
     )
     parser.add_argument("--workers", type=int, default=1, help="processes to import with (default: 1)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -129,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
         smoothing_window=args.smoothing_window,
         workers=max(1, args.workers),
         progress=not args.no_progress,
+        mirror=args.mirror,
     )
     summary = report.summary()
     out = pathlib.Path(args.out)

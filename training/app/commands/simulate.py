@@ -21,7 +21,7 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument("--out", required=True, help="output folder (created if missing)")
     parser.add_argument("--minutes", type=float, required=True, help="total minutes of motion")
     parser.add_argument("--seed", type=int, required=True, help="random seed")
-    parser.add_argument("--fps", type=float, default=25.0, help="frame rate (default 25)")
+    parser.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30, a RealSense camera's default)")
     parser.add_argument(
         "--sessions", type=int, default=None, help="number of sessions (default: one per 5 minutes)"
     )

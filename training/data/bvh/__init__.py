@@ -4,7 +4,7 @@ Steps (docs/bvh.md explains each choice), one module each:
 
 1. Read the file (`kinematics.read_bvh`: any channel order, 3 or 6 channels, End Sites, position channels
    on every joint) and take every joint's local pose per frame.
-2. `resample`: the local poses from the file's rate to the session rate (25 fps by default), rotations by
+2. `resample`: the local poses from the file's rate to the session rate (30 fps by default), rotations by
    slerp, translations linearly; then forward kinematics of the whole skeleton at the new times.
 3. `joints`: the legs and the pelvis by name (`_L`/`_R` suffixes, `Left`/`Right` prefixes, short `l`/`r`
    prefixes, namespaces such as `mixamorig:`), or an explicit mapping.

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from kinematics import read_bvh
+from llt_jax._camera import CAMERA_FPS
 from training.data.bvh.motion import BvhMotion, motion_from_clip
 
 
@@ -31,7 +32,7 @@ def clip_seed(seed: int, name: str) -> np.random.Generator:
 
 def session_from_bvh(
     path: str | pathlib.Path,
-    fps: float = 25.0,
+    fps: float = CAMERA_FPS,
     seed: int = 0,
     joints: Mapping[str, str] | None = None,
     units: str = "auto",
@@ -39,12 +40,15 @@ def session_from_bvh(
     smoothing_window: int = 0,
     noise=None,
     rig=None,
+    mirror: bool = False,
 ) -> tuple[dict[str, np.ndarray], BvhMotion]:
     """Read one BVH file and build its session (the simulator's camera, shoe markers and noise model).
 
     The rig (`sample_rig`) and the shoe template (`shoe_template`, sized from the skeleton) are drawn from
-    `clip_seed(seed, file name)`; pass `rig` to fix the camera. Returns the session dict (validated,
-    format 1; `training.data.session.save_session` writes it) and the motion.
+    `clip_seed(seed, file name)`; pass `rig` to fix the camera. With `mirror`, the clip's mirror image
+    (`training.data.mirror`: left and right swapped, labels exact) with its own draw of rig and markers.
+    Returns the session dict (validated, format 1; `training.data.session.save_session` writes it) and the
+    motion.
     """
     from llt_jax._markers import shoe_template
     from training.data.session import build_session, validate_session
@@ -53,7 +57,11 @@ def session_from_bvh(
     path = pathlib.Path(path)
     clip = read_bvh(path)
     motion = motion_from_clip(clip, fps=fps, joints=joints, units=units, up=up)
-    rng = clip_seed(seed, path.name)
+    if mirror:
+        from training.data.mirror import mirror_motion
+
+        motion = mirror_motion(motion)
+    rng = clip_seed(seed, path.name + ("/mirrored" if mirror else ""))
     rig = sample_rig(rng) if rig is None else rig
     template = shoe_template(motion.subject["foot_length"], motion.subject["ankle_height"], rng=rng)
     source = dict(motion.source)
@@ -176,7 +184,7 @@ def _import_one(job: tuple[str, str, dict[str, Any]]) -> tuple[str, dict[str, An
 def import_files(
     files: Sequence[str | pathlib.Path],
     out_dir: str | pathlib.Path,
-    fps: float = 25.0,
+    fps: float = CAMERA_FPS,
     seed: int = 0,
     joints: Mapping[str, str] | None = None,
     units: str = "auto",
@@ -184,9 +192,11 @@ def import_files(
     smoothing_window: int = 0,
     workers: int = 1,
     progress: bool = True,
+    mirror: bool = False,
 ) -> ImportReport:
     """Import BVH files into session files `out_dir/<file stem>.npz`; bad files are reported and skipped.
 
+    With `mirror`, each clip's mirror image is written too (`<file stem>_mirrored.npz`).
     `workers` > 1 imports in that many processes (spawned; each imports JAX and compiles the label
     function once, so it pays off only for large batches on idle cores). Progress is a tqdm bar on
     stderr when `progress`.
@@ -207,6 +217,9 @@ def import_files(
     }
     taken: set[str] = set()
     jobs = [(str(f), str(out_dir / _output_name(pathlib.Path(f), taken)), options) for f in files]
+    if mirror:
+        mirrored = {**options, "mirror": True}
+        jobs += [(src, out[: -len(".npz")] + "_mirrored.npz", mirrored) for src, out, _ in list(jobs)]
     report = ImportReport()
     start = time.perf_counter()
     bar = tqdm(total=len(jobs), desc="import-bvh", unit="clip", disable=not progress)

@@ -28,6 +28,7 @@ import numpy as np
 
 from kinematics import BvhClip, bvh_forward_kinematics, bvh_local_poses
 from kinematics.geometry_np import make_transform, rot_z
+from llt_jax._camera import CAMERA_FPS
 from training.data.bvh.joints import END_SITE, find_leg_joints
 from training.data.bvh.resample import resample_local_poses, resample_times
 from training.data.bvh.segments import segment_classes
@@ -113,7 +114,7 @@ def _frame_from_xz(x: np.ndarray, z: np.ndarray) -> np.ndarray:
 
 def motion_from_clip(
     clip: BvhClip,
-    fps: float = 25.0,
+    fps: float = CAMERA_FPS,
     joints: Mapping[str, str] | None = None,
     units: str = "auto",
     up: str = "auto",
