@@ -48,6 +48,7 @@ from ._model import load_model as load_model
 from ._procrustes import FootFit as FootFit
 from ._procrustes import TemplateCalibration as TemplateCalibration
 from ._procrustes import calibrate_template as calibrate_template
+from ._procrustes import calibrate_template_walking as calibrate_template_walking
 from ._procrustes import features_from_fit as features_from_fit
 from ._procrustes import fit_feet as fit_feet
 from ._tracker import StreamingTracker as StreamingTracker

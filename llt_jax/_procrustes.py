@@ -24,6 +24,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
@@ -487,3 +488,73 @@ def calibrate_template(
     bottom = jnp.broadcast_to(jnp.asarray([0.0, 0.0, 0.0, 1.0]), (2, 1, 4))
     T = jnp.concatenate([jnp.concatenate([F, ankle[..., None]], -1), bottom], -2)
     return TemplateCalibration(template, T, n, counts)
+
+
+def calibrate_template_walking(
+    markers: ArrayLike,
+    marker_visible: ArrayLike,
+    floor_normal_camera: ArrayLike,
+    *,
+    layout: MarkerLayout = DEFAULT_LAYOUT,
+    foot_length: float = 0.26,
+    ankle_height: float = 0.09,
+    flat_fraction: float = 0.2,
+    min_frames: int = 10,
+) -> TemplateCalibration:
+    """The marker template from walking frames, for a shoe whose markers were not all seen standing.
+
+    The markers of a shoe are rigid, so every frame in which all three were seen holds the template, up to
+    the foot's pose. Each such frame is fitted as `calibrate_template` fits a standing foot (the layout's
+    nominal shoe, flat, yaw fitted in the floor plane); that is right where the foot is flat on the floor
+    (stance), so the template is the median over the `flat_fraction` of frames whose marker heights above
+    the floor best match the flat nominal shoe. Host-side. `T_camera_foot` is that of the flattest frame.
+    Raises ValueError naming the foot with fewer than `min_frames` 3-marker frames.
+
+    Args:
+      markers: (T, 2, 3, 3) camera-frame marker positions over the recording.
+      marker_visible: (T, 2, 3) bool.
+      floor_normal_camera: (3,) or (T, 3).
+    """
+    markers = np.asarray(markers, np.float64)
+    visible = np.asarray(marker_visible, bool) & np.all(np.isfinite(markers), -1)
+    if markers.ndim != 4 or markers.shape[1:] != (2, 3, 3) or visible.shape != markers.shape[:3]:
+        raise ValueError(
+            f"markers must be (T, 2, 3, 3) and marker_visible (T, 2, 3); got {markers.shape}, {visible.shape}"
+        )
+    T = markers.shape[0]
+    n = np.broadcast_to(np.asarray(floor_normal_camera, np.float64), (T, 3))
+    n = n / np.linalg.norm(n, axis=-1, keepdims=True)
+    nominal = shoe_template(foot_length, ankle_height, layout=layout)  # (2, 3, 3)
+    F0 = np.asarray(floor_frame(n), np.float64)  # (T, 3, 3)
+    centred = np.where(visible[..., None], markers, 0.0)
+    mean = centred.mean(2, keepdims=True)
+    q = np.einsum("tji,tfkj->tfki", F0, centred - mean)  # (T, 2, 3, 3), floor basis
+    p = nominal - nominal.mean(1, keepdims=True)  # (2, 3, 3)
+    cross = np.sum(p[None, ..., 0] * q[..., 1] - p[None, ..., 1] * q[..., 0], -1)
+    dot = np.sum(p[None, ..., 0] * q[..., 0] + p[None, ..., 1] * q[..., 1], -1)
+    F = F0[:, None] @ np.asarray(rot_z(np.arctan2(cross, dot)), np.float64)  # (T, 2, 3, 3)
+    ankle = mean[:, :, 0] - np.einsum("tfij,fj->tfi", F, nominal.mean(1))
+    per_frame = np.einsum("tfji,tfkj->tfki", F, centred - ankle[:, :, None])  # (T, 2, 3, 3)
+    flatness = np.abs(q[..., 2] - p[None, ..., 2]).sum(-1)  # (T, 2): heights against the flat shoe
+    template = np.zeros((2, 3, 3))
+    T_camera_foot = np.tile(np.eye(4), (2, 1, 1))
+    counts = np.zeros((2, 3), np.int64)
+    for foot in range(2):
+        full = np.flatnonzero(visible[:, foot].all(-1))
+        if len(full) < min_frames:
+            raise ValueError(
+                f"calibrate_template_walking: the {('left', 'right')[foot]} shoe's three markers were seen "
+                f"together in {len(full)} of {T} frames; need at least {min_frames}"
+            )
+        order = full[np.argsort(flatness[full, foot])]
+        chosen = order[: max(min_frames, int(np.ceil(flat_fraction * len(full))))]
+        template[foot] = np.median(per_frame[chosen, foot], axis=0)
+        T_camera_foot[foot, :3, :3] = F[order[0], foot]
+        T_camera_foot[foot, :3, 3] = ankle[order[0], foot]
+        counts[foot] = len(chosen)
+    return TemplateCalibration(
+        jnp.asarray(template, jnp.float32),
+        jnp.asarray(T_camera_foot, jnp.float32),
+        jnp.asarray(n.mean(0) / np.linalg.norm(n.mean(0)), jnp.float32),
+        jnp.asarray(counts),
+    )

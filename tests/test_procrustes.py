@@ -342,3 +342,28 @@ def test_no_recompilation_for_calls_of_the_same_shape():
         m = rng.normal(0.0, 0.1, (20, 2, 3, 3)).astype(np.float32)
         fit_feet(m, np.ones((20, 2, 3), bool), template, UP_CAMERA)
     assert fit_feet._cache_size() - before <= 1
+
+
+def test_calibration_from_walking_frames_where_a_marker_was_hidden_while_standing():
+    """Walking frames with all three markers of a shoe give the template when standing cannot."""
+    from llt_jax._procrustes import calibrate_template_walking
+    from training.sim.observe import ObservationNoise, observe, sample_rig
+    from training.sim.simulator import simulate_motion
+
+    rng = np.random.default_rng(0)
+    walk = simulate_motion(np.random.default_rng(3), 0.5, 30.0)
+    template = L.shoe_template(walk.subject["foot_length"], walk.subject["ankle_height"], rng)
+    obs = observe(walk, template, sample_rig(rng), rng, ObservationNoise())
+    visible = obs.marker_visible.copy()
+    visible[:30, 1, 2] = False  # the right lateral marker hidden for the first second (standing)
+    with pytest.raises(ValueError, match="right foot marker 2"):
+        L.calibrate_template(obs.markers[:30], visible[:30], obs.floor_normal_camera[:30])
+    cal = calibrate_template_walking(obs.markers, visible, obs.floor_normal_camera)
+    dist = lambda t: np.linalg.norm(np.asarray(t)[:, :, None] - np.asarray(t)[:, None], axis=-1)  # noqa: E731
+    np.testing.assert_allclose(dist(cal.template), dist(template), atol=2e-3)  # rigid: the distances
+    np.testing.assert_allclose(cal.template, template, atol=8e-3)  # the ankle from the nominal shoe
+    assert np.all(np.asarray(cal.frames_used) >= 10)
+    few = np.zeros_like(visible)
+    few[:5] = True
+    with pytest.raises(ValueError, match="left shoe's three markers were seen together in 5"):
+        calibrate_template_walking(obs.markers, few, obs.floor_normal_camera)

@@ -16,6 +16,7 @@ from .._markers import DEFAULT_COLOURS as DEFAULT_COLOURS
 from .._markers import MarkerColour as MarkerColour
 from ._calibrate import calibrate_colours as calibrate_colours
 from ._calibrate import standing_template as standing_template
+from ._calibrate import walking_template as walking_template
 from ._config import Detection as Detection
 from ._config import DetectorConfig as DetectorConfig
 from ._config import DetectorState as DetectorState

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from .._markers import MarkerColour
-from .._procrustes import calibrate_template
+from .._procrustes import calibrate_template, calibrate_template_walking
 from ..recording import Frame
 from ._candidates import candidates, colour_tables
 from ._config import DEFAULT_CONFIG, DetectorConfig
@@ -94,4 +94,14 @@ def standing_template(
     markers (T, 2, 3, 3), marker_visible (T, 2, 3), floor_normal_camera (T, 3) or (3,). Raises
     ValueError naming the marker that was not seen often enough."""
     calibration = calibrate_template(markers, marker_visible, floor_normal_camera)
+    return np.asarray(calibration.template, np.float32)
+
+
+def walking_template(
+    markers: np.ndarray, marker_visible: np.ndarray, floor_normal_camera: np.ndarray
+) -> np.ndarray:
+    """The marker template (2, 3, 3) from walking frames through `calibrate_template_walking`: for shoes
+    whose markers were not all in view while standing. Raises ValueError naming the shoe whose three
+    markers were seen together too rarely."""
+    calibration = calibrate_template_walking(markers, marker_visible, floor_normal_camera)
     return np.asarray(calibration.template, np.float32)

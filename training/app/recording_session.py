@@ -60,8 +60,10 @@ def session_from_recording(
     """Track every frame of `recording` into a session.
 
     Without `template` the first `standing_seconds` (the wearer stands still) give it through
-    `vision.standing_template` (raises `StandingCalibrationError` when they cannot), and it checks the
-    rest of the recording. Raises ValueError where the recording gives no floor normal (no IMU channel
+    `vision.standing_template`, and it checks the rest of the recording; where a marker was hidden while
+    standing, the walking frames in which all three markers of a shoe were seen give it instead
+    (`vision.walking_template`; the session's `source` says which), and `StandingCalibrationError` is
+    raised when neither can. Raises ValueError where the recording gives no floor normal (no IMU channel
     and no floor in the depth). `config`: the front end's settings (its defaults when None); `warn`
     gets one line for each of the first ten unusable frames (and one for the rest), before the session
     is built."""
@@ -77,24 +79,41 @@ def session_from_recording(
         if template is None:
             standing_frames = max(3, int(round(standing_seconds * _fps_guess(source))))
 
+            standing_error: list[str] = []
+
             def make_template(markers, visible, normals):
                 try:
                     return vision.standing_template(markers, visible, normals)
-                except ValueError as err:
-                    raise StandingCalibrationError(
-                        f"{recording}: standing calibration over the first {standing_frames} frames "
-                        f"failed: {err}"
-                    ) from None
+                except ValueError as err:  # go on without the template check; walking frames may give it
+                    standing_error.append(str(err))
+                    return None
 
         tracked = vision.track_recording(
             frames, config, template=template, template_after=standing_frames, make_template=make_template
         )
-        if template is None:
+        calibration = "given"
+        if template is None and not standing_error:
             template = vision.standing_template(
                 tracked.markers[:standing_frames],
                 tracked.marker_visible[:standing_frames],
                 tracked.floor_normal_camera[:standing_frames],
             )
+            calibration = f"standing, first {standing_frames} frames"
+        elif template is None:
+            try:
+                template = vision.walking_template(
+                    tracked.markers, tracked.marker_visible, tracked.floor_normal_camera
+                )
+            except ValueError as err:
+                raise StandingCalibrationError(
+                    f"{recording}: standing calibration over the first {standing_frames} frames failed: "
+                    f"{standing_error[0]}; from walking frames neither: {err}"
+                ) from None
+            calibration = "walking frames (a marker was hidden while standing)"
+            if warn is not None:
+                warn(
+                    f"{recording}: standing calibration failed ({standing_error[0]}); template from walking frames"
+                )
         gt = dict(source.ground_truth or {})
         image_size = np.asarray(source.image_size, np.int32)
         intrinsics = np.asarray(source.intrinsics, np.float32)
@@ -156,6 +175,7 @@ def session_from_recording(
         "ground_truth": bool(truth),
         "frames_left_out": int((~keep).sum()),
         "unusable_frames": len(tracked.problems),
+        "template": calibration,
         "from": source_info,
     }
     session["source"] = np.asarray(json.dumps(source_info))
