@@ -424,6 +424,52 @@ class TemplateCalibration(NamedTuple):
     """Shape: (2, 3) int: frames in which each marker was seen."""
 
 
+def _calibration_inputs(
+    markers: ArrayLike, marker_visible: ArrayLike, where: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """Markers (T, 2, 3, 3) float64 and their visibility (T, 2, 3) (False where not finite), checked."""
+    markers = np.asarray(markers, np.float64)
+    if markers.ndim != 4 or markers.shape[1:] != (2, 3, 3):
+        raise ValueError(f"{where}: markers must have shape (T, 2, 3, 3), got {tuple(markers.shape)}")
+    visible = np.asarray(marker_visible, bool)
+    if visible.shape != markers.shape[:3]:
+        raise ValueError(
+            f"{where}: marker_visible must have shape {tuple(markers.shape[:3])}, got {visible.shape}"
+        )
+    return markers, visible & np.all(np.isfinite(markers), -1)
+
+
+def _flat_foot_fit(points: np.ndarray, normal: np.ndarray, nominal: np.ndarray):
+    """The flat-foot pose that carries the nominal shoe onto measured markers: z along the floor normal,
+    the yaw by a 2-D Procrustes fit in the floor plane, the ankle where the nominal shoe puts it.
+
+    points (..., 2, 3, 3) camera frame; normal (..., 3) unit; nominal (2, 3, 3) foot frame. Returns the
+    foot axes F (..., 2, 3, 3) (columns x, y, z in the camera frame), the ankle (..., 2, 3), the markers
+    in that foot frame (..., 2, 3, 3), and the flatness (..., 2): how far the measured marker heights
+    above the floor are from the flat nominal shoe's (metres, summed over the markers)."""
+    F0 = np.asarray(floor_frame(normal), np.float64)[..., None, :, :]  # any floor basis, z = n
+    mean = points.mean(-2, keepdims=True)
+    q = np.einsum("...ji,...kj->...ki", F0, points - mean)  # measured, in the floor basis
+    p = nominal - nominal.mean(-2, keepdims=True)  # nominal, in the flat foot frame
+    cross = np.sum(p[..., 0] * q[..., 1] - p[..., 1] * q[..., 0], -1)
+    dot = np.sum(p[..., 0] * q[..., 0] + p[..., 1] * q[..., 1], -1)
+    F = F0 @ np.asarray(rot_z(np.arctan2(cross, dot)), np.float64)
+    ankle = mean[..., 0, :] - np.einsum("...ij,...j->...i", F, nominal.mean(-2))
+    template = np.einsum("...ji,...kj->...ki", F, points - ankle[..., None, :])
+    return F, ankle, template, np.abs(q[..., 2] - p[..., 2]).sum(-1)
+
+
+def _calibration(template, F, ankle, normal, counts) -> TemplateCalibration:
+    T = np.tile(np.eye(4), (2, 1, 1))
+    T[:, :3, :3], T[:, :3, 3] = F, ankle
+    return TemplateCalibration(
+        jnp.asarray(template, jnp.float32),
+        jnp.asarray(T, jnp.float32),
+        jnp.asarray(normal, jnp.float32),
+        jnp.asarray(counts),
+    )
+
+
 def calibrate_template(
     markers: ArrayLike,
     marker_visible: ArrayLike,
@@ -452,15 +498,8 @@ def calibrate_template(
       floor_normal_camera: (3,) or (T, 3).
       layout: the marker layout on the shoes; `foot_length`, `ankle_height`: the nominal shoe (metres).
     """
-    markers = jnp.asarray(markers, jnp.float32)
-    visible = jnp.asarray(marker_visible, bool) & jnp.all(jnp.isfinite(markers), -1)
-    if markers.ndim != 4 or markers.shape[1:] != (2, 3, 3):
-        raise ValueError(f"markers must have shape (T, 2, 3, 3), got {tuple(markers.shape)}")
-    if visible.shape != markers.shape[:3]:
-        raise ValueError(
-            f"marker_visible must have shape {tuple(markers.shape[:3])}, got {tuple(visible.shape)}"
-        )
-    counts = jnp.sum(visible, 0)
+    markers, visible = _calibration_inputs(markers, marker_visible, "calibrate_template")
+    counts = visible.sum(0)
     for foot in range(2):
         for k in range(3):
             if int(counts[foot, k]) < min_frames:
@@ -469,25 +508,13 @@ def calibrate_template(
                     f"({layout.names[k]}) was seen in {int(counts[foot, k])} of {markers.shape[0]} frames; "
                     f"need at least {min_frames}. Stand still with both shoes in view for the first seconds."
                 )
-    med = jnp.nanmedian(jnp.where(visible[..., None], markers, jnp.nan), axis=0)  # (2, 3, 3)
-    n = jnp.asarray(floor_normal_camera, jnp.float32)
-    if n.ndim == 2:
-        n = jnp.mean(n, 0)
-    n = n / jnp.linalg.norm(n)
-    nominal = jnp.asarray(shoe_template(foot_length, ankle_height, layout=layout), jnp.float32)  # (2, 3, 3)
-    F0 = floor_frame(jnp.broadcast_to(n, (2, 3)))  # (2, 3, 3): any floor basis, z = n
-    q = jnp.einsum("fji,fkj->fki", F0, med - jnp.mean(med, 1, keepdims=True))  # measured, floor basis
-    p = nominal - jnp.mean(nominal, 1, keepdims=True)  # nominal, flat foot frame
-    # 2-D Procrustes in the floor plane: the yaw that carries the nominal markers onto the measured ones.
-    cross = jnp.sum(p[..., 0] * q[..., 1] - p[..., 1] * q[..., 0], -1)
-    dot = jnp.sum(p[..., 0] * q[..., 0] + p[..., 1] * q[..., 1], -1)
-    R_floor_foot = rot_z(jnp.arctan2(cross, dot))  # (2, 3, 3)
-    F = F0 @ R_floor_foot  # columns: the foot's x, y, z in the camera frame
-    ankle = jnp.mean(med, 1) - jnp.einsum("fij,fj->fi", F, jnp.mean(nominal, 1))
-    template = jnp.einsum("fji,fkj->fki", F, med - ankle[:, None, :])
-    bottom = jnp.broadcast_to(jnp.asarray([0.0, 0.0, 0.0, 1.0]), (2, 1, 4))
-    T = jnp.concatenate([jnp.concatenate([F, ankle[..., None]], -1), bottom], -2)
-    return TemplateCalibration(template, T, n, counts)
+    med = np.nanmedian(np.where(visible[..., None], markers, np.nan), axis=0)  # (2, 3, 3)
+    n = np.asarray(floor_normal_camera, np.float64)
+    n = n.mean(0) if n.ndim == 2 else n
+    n = n / np.linalg.norm(n)
+    nominal = shoe_template(foot_length, ankle_height, layout=layout)
+    F, ankle, template, _ = _flat_foot_fit(med, n, nominal)
+    return _calibration(template, F, ankle, n, counts)
 
 
 def calibrate_template_walking(
@@ -515,29 +542,13 @@ def calibrate_template_walking(
       marker_visible: (T, 2, 3) bool.
       floor_normal_camera: (3,) or (T, 3).
     """
-    markers = np.asarray(markers, np.float64)
-    visible = np.asarray(marker_visible, bool) & np.all(np.isfinite(markers), -1)
-    if markers.ndim != 4 or markers.shape[1:] != (2, 3, 3) or visible.shape != markers.shape[:3]:
-        raise ValueError(
-            f"markers must be (T, 2, 3, 3) and marker_visible (T, 2, 3); got {markers.shape}, {visible.shape}"
-        )
+    markers, visible = _calibration_inputs(markers, marker_visible, "calibrate_template_walking")
     T = markers.shape[0]
     n = np.broadcast_to(np.asarray(floor_normal_camera, np.float64), (T, 3))
     n = n / np.linalg.norm(n, axis=-1, keepdims=True)
-    nominal = shoe_template(foot_length, ankle_height, layout=layout)  # (2, 3, 3)
-    F0 = np.asarray(floor_frame(n), np.float64)  # (T, 3, 3)
-    centred = np.where(visible[..., None], markers, 0.0)
-    mean = centred.mean(2, keepdims=True)
-    q = np.einsum("tji,tfkj->tfki", F0, centred - mean)  # (T, 2, 3, 3), floor basis
-    p = nominal - nominal.mean(1, keepdims=True)  # (2, 3, 3)
-    cross = np.sum(p[None, ..., 0] * q[..., 1] - p[None, ..., 1] * q[..., 0], -1)
-    dot = np.sum(p[None, ..., 0] * q[..., 0] + p[None, ..., 1] * q[..., 1], -1)
-    F = F0[:, None] @ np.asarray(rot_z(np.arctan2(cross, dot)), np.float64)  # (T, 2, 3, 3)
-    ankle = mean[:, :, 0] - np.einsum("tfij,fj->tfi", F, nominal.mean(1))
-    per_frame = np.einsum("tfji,tfkj->tfki", F, centred - ankle[:, :, None])  # (T, 2, 3, 3)
-    flatness = np.abs(q[..., 2] - p[None, ..., 2]).sum(-1)  # (T, 2): heights against the flat shoe
-    template = np.zeros((2, 3, 3))
-    T_camera_foot = np.tile(np.eye(4), (2, 1, 1))
+    nominal = shoe_template(foot_length, ankle_height, layout=layout)
+    F, ankle, per_frame, flatness = _flat_foot_fit(np.where(visible[..., None], markers, 0.0), n, nominal)
+    template, F_best, ankle_best = np.zeros((2, 3, 3)), np.zeros((2, 3, 3)), np.zeros((2, 3))
     counts = np.zeros((2, 3), np.int64)
     for foot in range(2):
         full = np.flatnonzero(visible[:, foot].all(-1))
@@ -549,12 +560,7 @@ def calibrate_template_walking(
         order = full[np.argsort(flatness[full, foot])]
         chosen = order[: max(min_frames, int(np.ceil(flat_fraction * len(full))))]
         template[foot] = np.median(per_frame[chosen, foot], axis=0)
-        T_camera_foot[foot, :3, :3] = F[order[0], foot]
-        T_camera_foot[foot, :3, 3] = ankle[order[0], foot]
+        F_best[foot], ankle_best[foot] = F[order[0], foot], ankle[order[0], foot]
         counts[foot] = len(chosen)
-    return TemplateCalibration(
-        jnp.asarray(template, jnp.float32),
-        jnp.asarray(T_camera_foot, jnp.float32),
-        jnp.asarray(n.mean(0) / np.linalg.norm(n.mean(0)), jnp.float32),
-        jnp.asarray(counts),
-    )
+    mean_n = n.mean(0)
+    return _calibration(template, F_best, ankle_best, mean_n / np.linalg.norm(mean_n), counts)

@@ -209,8 +209,11 @@ def test_the_detection_says_which_floor_normal_it_used():
     np.testing.assert_array_equal(det.floor_normal_camera, state.floor_normal)
 
 
-def test_import_llt_jax_loads_no_opencv():
-    code = "import sys, llt_jax; assert 'cv2' not in sys.modules and 'pyrealsense2' not in sys.modules"
+def test_import_llt_jax_loads_no_opencv_realsense_or_orbax():
+    code = (
+        "import sys, llt_jax; loaded = {'cv2', 'pyrealsense2', 'orbax', 'jaxlie'} & set(sys.modules); "
+        "assert not loaded, loaded"
+    )
     subprocess.run([sys.executable, "-c", code], check=True)
     assert L.vision.track_frame is vision.track_frame and L.open_recording is L.recording.open_recording
     assert {"vision", "recording", "Frame"} <= set(dir(L))
