@@ -57,6 +57,7 @@ from ._tracker import TrackerFrame as TrackerFrame
 from ._tracker import TrackerState as TrackerState
 from ._tracker import init_state as init_state
 from ._tracker import make_tracker as make_tracker
+from ._tracker import resampling as resampling
 from ._tracker import track_batch as track_batch
 from ._tracker import tracker_step as tracker_step
 from ._trajectory import integrate_labels as integrate_labels

@@ -54,8 +54,18 @@ from ._trajectory import integrate_labels
         "Ts_neutral",
         "waist_height",
         "fps",
+        "model_fps",
     ],
-    meta_fields=["apply_fn", "window", "ik_iterations", "history", "horizon_s", "decay_s"],
+    meta_fields=[
+        "apply_fn",
+        "window",
+        "ik_iterations",
+        "history",
+        "horizon_s",
+        "decay_s",
+        "upsample",
+        "downsample",
+    ],
 )
 @dataclasses.dataclass(frozen=True)
 class Tracker:
@@ -76,13 +86,34 @@ class Tracker:
     waist_height: Array
     """Shape: (). Height of the waist above the floor when standing (metres)."""
     fps: Array
-    """Shape: (). The data's nominal frame rate: the model's turn per frame times fps is rad/s."""
+    """Shape: (). The data's nominal frame rate."""
+    model_fps: Array
+    """Shape: (). The rate the model's window runs at: its turn per window slot times this is rad/s."""
     apply_fn: Callable[[Any, Array, Array], Array]
     window: int
     ik_iterations: int = 4
     history: int = 8
     horizon_s: float = 0.3
     decay_s: float = 0.4
+    upsample: int = 1
+    """Window slots per frame (data slower than the model): the frame, and before it slots interpolated
+    from the previous frame (seen where both frames saw the foot)."""
+    downsample: int = 1
+    """Frames per window slot (data faster than the model): every `downsample`-th frame enters the window."""
+
+
+def resampling(fps: float, model_fps: float) -> tuple[int, int]:
+    """`(upsample, downsample)` of data at `fps` for a model trained at `model_fps`: (k, 1) where the data
+    is k times slower (15 fps for a 30 fps model), (1, k) where it is k times faster (60, 90 fps), (1, 1)
+    where the rates are within 5 % or not in an integer ratio (then the model runs frame for slot)."""
+    ratio = float(model_fps) / float(fps)
+    if abs(ratio - 1.0) <= 0.05:
+        return 1, 1
+    if ratio > 1 and round(ratio) >= 2 and abs(ratio - round(ratio)) < 0.05 * ratio:
+        return int(round(ratio)), 1
+    if ratio < 1 and round(1 / ratio) >= 2 and abs(1 / ratio - round(1 / ratio)) < 0.05 / ratio:
+        return 1, int(round(1 / ratio))
+    return 1, 1
 
 
 def make_tracker(
@@ -93,6 +124,7 @@ def make_tracker(
     skeleton: kin.Skeleton | None = None,
     model: tuple[Callable, Any, Any] | None = None,
     ik_iterations: int = 4,
+    model_fps: float | None = None,
 ) -> Tracker:
     """A `Tracker` for one user and camera.
 
@@ -105,6 +137,10 @@ def make_tracker(
       model: `(apply_fn, params, config)` from `load_model`; the shipped model when None.
       ik_iterations: Levenberg-Marquardt steps per frame after the warm start (4: the previous frame's
         solution is already close; tests/test_tracker.py checks the feet land within a millimetre).
+      model_fps: the rate the model was trained at (`llt_jax.CAMERA_FPS`, the shipped model's, by
+        default). Data at an integer fraction or multiple of it (15 or 60 fps for a 30 fps model) is
+        resampled to it in the window: interpolated slots between frames, or every k-th frame. Other
+        rates run frame for slot, which the model was not trained for.
     """
     from ._model import load_model
 
@@ -116,6 +152,12 @@ def make_tracker(
         raise ValueError(f"T_waist_camera must be (4, 4), got {T_waist_camera.shape}")
     if not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps must be a positive number of frames per second, got {fps}")
+    from ._camera import CAMERA_FPS
+
+    model_fps = float(CAMERA_FPS if model_fps is None else model_fps)
+    upsample, downsample = resampling(fps, model_fps)
+    if upsample == downsample == 1:
+        model_fps = float(fps)  # frame for slot: the turn per frame times the data's rate
     skeleton = kin.template_skeleton() if skeleton is None else skeleton
     apply_fn, params, config = load_model() if model is None else model
     Ts_neutral = kin.foot_poses(skeleton, skeleton.q_neutral).astype(jnp.float32)
@@ -129,9 +171,12 @@ def make_tracker(
         Ts_neutral=Ts_neutral,
         waist_height=jnp.asarray(waist_height, jnp.float32),
         fps=jnp.asarray(fps, jnp.float32),
+        model_fps=jnp.asarray(model_fps, jnp.float32),
         apply_fn=apply_fn,
         window=int(config.window),
         ik_iterations=int(ik_iterations),
+        upsample=upsample,
+        downsample=downsample,
     )
 
 
@@ -165,7 +210,7 @@ class TrackerFrame(NamedTuple):
     labels: Array
     """Shape: (3,). The model's estimate for this frame: (v_fwd, v_left) m/s and theta (radians per frame)."""
     angular_speed: Array
-    """Shape: (). theta * fps, rad/s."""
+    """Shape: (). theta * model_fps, rad/s."""
     T_world_waist: Array
     """Shape: (4, 4). The trunk in the world (z up, x = initial heading)."""
     Ts_waist_foot: Array
@@ -258,6 +303,36 @@ def _legs(tracker: Tracker, extrapolation, q_prev, T_camera_foot, visible, time)
     return extrapolation, targets, q
 
 
+def _slots(tracker: Tracker, prev, prev_visible, features, visible):
+    """The window slots (k, 2, 9), (k, 2) that one frame adds when the data is `upsample` times slower
+    than the model: slots interpolated from the previous frame, then the frame itself."""
+    k = tracker.upsample
+    w = (jnp.arange(1, k, dtype=features.dtype) / k)[:, None, None]
+    both = prev_visible & visible
+    between = jnp.where(both[None, :, None], prev[None] + (features - prev)[None] * w, 0.0)
+    slot_features = jnp.concatenate([between, features[None]], 0)
+    slot_visible = jnp.concatenate([jnp.broadcast_to(both, (k - 1, 2)), visible[None]], 0)
+    return slot_features, slot_visible
+
+
+def _push(tracker: Tracker, state: TrackerState, features, visible):
+    """The window after this frame, at the model's rate (`Tracker.upsample`, `Tracker.downsample`)."""
+    if tracker.upsample > 1:
+        k = tracker.upsample
+        slots, slots_visible = _slots(tracker, state.features[-1], state.visible[-1], features, visible)
+        return (
+            jnp.concatenate([state.features[k:], slots], 0),
+            jnp.concatenate([state.visible[k:], slots_visible], 0),
+        )
+    window = jnp.concatenate([state.features[1:], features[None]], 0)
+    window_visible = jnp.concatenate([state.visible[1:], visible[None]], 0)
+    if tracker.downsample > 1:
+        enters = state.frames % tracker.downsample == 0
+        window = jnp.where(enters, window, state.features)
+        window_visible = jnp.where(enters, window_visible, state.visible)
+    return window, window_visible
+
+
 def _step(tracker: Tracker, state: TrackerState, markers, marker_visible, floor_normal_camera, time):
     time = jnp.asarray(time, jnp.float32)
     normal = _safe_normal(tracker, floor_normal_camera)
@@ -270,11 +345,10 @@ def _step(tracker: Tracker, state: TrackerState, markers, marker_visible, floor_
     position, yaw = positions[1], yaws[1]
     # 2. fit the feet, push the features
     features, visible, fit_kind, T_camera_foot = _features(tracker, markers, marker_visible, normal)
-    window = jnp.concatenate([state.features[1:], features[None]], 0)
-    window_visible = jnp.concatenate([state.visible[1:], visible[None]], 0)
+    window, window_visible = _push(tracker, state, features, visible)
     # 3. the LLT, last frame
     labels = tracker.apply_fn(tracker.params, window[None], window_visible[None], last_only=True)[0, -1]
-    omega = labels[2] * tracker.fps
+    omega = labels[2] * tracker.model_fps
     # 4, 5. trunk, feet, legs
     T_world_waist = _trunk(tracker, position, yaw, normal)
     extrapolation, targets, q = _legs(tracker, state.extrapolation, state.q, T_camera_foot, visible, time)
@@ -328,19 +402,34 @@ def _batch(tracker: Tracker, markers, marker_visible, normals, times, chunk: int
     n, T = tracker.window, markers.shape[0]
     normal = _safe_normal(tracker, normals)
     features, visible, fit_kind, T_camera_foot = _features(tracker, markers, marker_visible, normal)
-    # The LLT on every frame's window (N - 1 invisible frames before the first, as the stream starts).
-    padded = jnp.concatenate([jnp.zeros((n - 1, 2, N_FEATURES), features.dtype), features], 0)
-    padded_visible = jnp.concatenate([jnp.zeros((n - 1, 2), bool), visible], 0)
+    # The window slots at the model's rate, and the last slot of each frame's window.
+    if tracker.upsample > 1:
+        k = tracker.upsample
+        prev = jnp.concatenate([jnp.zeros((1, 2, N_FEATURES), features.dtype), features[:-1]], 0)
+        prev_visible = jnp.concatenate([jnp.zeros((1, 2), bool), visible[:-1]], 0)
+        slots, slots_visible = jax.vmap(functools.partial(_slots, tracker))(
+            prev, prev_visible, features, visible
+        )
+        slots, slots_visible = slots.reshape(T * k, 2, N_FEATURES), slots_visible.reshape(T * k, 2)
+        ends = jnp.arange(T) * k + k - 1
+    elif tracker.downsample > 1:
+        slots, slots_visible = features[:: tracker.downsample], visible[:: tracker.downsample]
+        ends = jnp.arange(T) // tracker.downsample
+    else:
+        slots, slots_visible, ends = features, visible, jnp.arange(T)
+    # The LLT on every frame's window (N - 1 invisible slots before the first, as the stream starts).
+    padded = jnp.concatenate([jnp.zeros((n - 1, 2, N_FEATURES), features.dtype), slots], 0)
+    padded_visible = jnp.concatenate([jnp.zeros((n - 1, 2), bool), slots_visible], 0)
     offsets = jnp.arange(n)
 
-    def last(t):
-        idx = t + offsets
+    def last(end):
+        idx = end + offsets
         return tracker.apply_fn(tracker.params, padded[idx][None], padded_visible[idx][None], last_only=True)[
             0, -1
         ]
 
-    labels = jax.lax.map(last, jnp.arange(T), batch_size=chunk)
-    omega = labels[:, 2] * tracker.fps
+    labels = jax.lax.map(last, ends, batch_size=chunk)
+    omega = labels[:, 2] * tracker.model_fps
     # Integration with the real time steps: frame t moves by frame t-1's estimate over tau_t - tau_{t-1}.
     dt = jnp.maximum(times[1:] - times[:-1], 0.0)
     position, yaw = integrate_labels(jnp.stack([labels[:-1, 0], labels[:-1, 1], dt * omega[:-1]], -1), dt)

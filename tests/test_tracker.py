@@ -249,3 +249,24 @@ def test_the_step_compiles_once_in_a_plain_process():
     )
     assert done.returncode == 0, done.stderr[-2000:]
     assert "COMPILES [1, 0, 0, 0]" in done.stdout, done.stdout
+
+
+@pytest.mark.parametrize("fps", [15.0, 60.0])
+def test_data_at_half_or_twice_the_model_rate_is_resampled_the_same_in_step_and_batch(fps):
+    from training.data.simulated import simulate_session
+
+    assert L.resampling(15.0, 30.0) == (2, 1) and L.resampling(60.0, 30.0) == (1, 2)
+    assert L.resampling(30.5, 30.0) == (1, 1) and L.resampling(25.0, 30.0) == (1, 1)
+    s = simulate_session(4, 0.1, fps=fps)
+    tracker = L.make_tracker(s["template"], s["T_waist_camera"], fps=fps)
+    assert float(tracker.model_fps) == 30.0 and (tracker.upsample, tracker.downsample) == L.resampling(
+        fps, 30.0
+    )
+    args = (s["markers"], s["marker_visible"], s["floor_normal_camera"])
+    batch = L.track_batch(tracker, *args, s["timestamps"], legs=False)
+    state, labels = L.init_state(tracker), []
+    for i, t in enumerate(s["timestamps"] - s["timestamps"][0]):
+        state, out = L.tracker_step(tracker, state, *(a[i] for a in args), t)
+        labels.append(np.asarray(out.labels))
+    np.testing.assert_allclose(np.stack(labels), batch.labels, atol=2e-5)
+    np.testing.assert_allclose(batch.angular_speed, np.asarray(batch.labels)[:, 2] * 30.0, rtol=1e-6)

@@ -91,13 +91,15 @@ def set_mount(session: dict[str, np.ndarray], mount: str | None) -> str | None:
 
 
 def rate_warning(session: Mapping[str, np.ndarray], name: str, model_fps: float = MODEL_FPS) -> str | None:
-    """A warning where the session's rate is more than 5 % from the model's, else None."""
+    """A warning where the session's rate is neither the model's (within 5 %) nor an integer fraction or
+    multiple of it (which the tracker resamples, `llt_jax.resampling`), else None."""
     fps = float(session["fps"])
-    if abs(fps / model_fps - 1.0) <= 0.05:
+    if abs(fps / model_fps - 1.0) <= 0.05 or L.resampling(fps, model_fps) != (1, 1):
         return None
     return (
         f"warning: {name} runs at {fps:g} fps; the shipped model was trained at {model_fps:g} fps (its "
-        "50-frame window, per-frame turn and frame-to-frame foot differences assume that rate)"
+        "50-frame window, per-frame turn and frame-to-frame foot differences assume that rate), and "
+        f"{fps:g} fps is not an integer fraction or multiple of it that the tracker could resample"
     )
 
 
