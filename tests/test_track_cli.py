@@ -229,6 +229,14 @@ def test_mount_option_is_checked():
     np.testing.assert_array_equal(simulated["T_waist_camera"], np.eye(4))
 
 
+def test_rate_warning_only_where_the_tracker_cannot_resample():
+    from training.app.track import rate_warning
+
+    for fps in (30.0, 29.97, 15.0, 60.0, 90.0):
+        assert rate_warning({"fps": np.asarray(fps)}, "x") is None, fps
+    assert "25 fps" in rate_warning({"fps": np.asarray(25.0)}, "x")
+
+
 def test_camera_panel_turns_forward_up():
     """A camera on its side records forward along image x; the video's panel turns it so forward is up."""
     from llt_jax import CameraRig
