@@ -14,7 +14,9 @@ version over a one-hour session, and memory.
 - Peak memory: the process's maximum resident set (ru_maxrss).
 
 Targets: per-frame compute <= 5 ms including vision and <= 1 ms without it; latency flat over the
-hour. The last line is one JSON object of those figures.
+hour; no frame over 20 ms after the first (`step_ms_max`: the slowest frame of the hour's stream, whose
+first frame is already compiled by the warm-up of the same tracker). The last line is one JSON object of
+those figures.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ from training.data.simulated import simulate_session  # noqa: E402
 
 
 def stream_latency(tracker, session, steps: int | None = None) -> np.ndarray:
-    stream = L.StreamingTracker(tracker)
+    stream = L.StreamingTracker(tracker)  # a new stream of the same tracker: no compilation
     m, v, n, t = (session[k] for k in ("markers", "marker_visible", "floor_normal_camera", "timestamps"))
     total = len(t) if steps is None else min(steps, len(t))
     out = np.empty(total)
@@ -78,6 +80,11 @@ def main() -> int:
         f"step without vision: median {np.median(ms):.3f} ms, p99 {np.percentile(ms, 99):.3f} ms, max "
         f"{ms.max():.1f} ms over {n} frames; first tenth {first:.3f} ms, last tenth {last:.3f} ms"
     )
+    slow = np.flatnonzero(ms > 20.0)
+    if len(slow):
+        print(
+            f"frames over 20 ms: {len(slow)}, at {slow[:10].tolist()} ({ms[slow[:10]].round(1).tolist()} ms)"
+        )
     rss_stream = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
     # with vision: rendered frames, looped
@@ -128,6 +135,8 @@ def main() -> int:
         "step_ms_p99": float(np.percentile(total, 99)),
         "step_ms_p50_no_vision": float(np.median(ms)),
         "step_ms_p99_no_vision": float(np.percentile(ms, 99)),
+        "step_ms_max": float(ms.max()),
+        "frames_over_20ms": int(len(slow)),
         "vision_ms_p50": float(np.median(vis_ms)),
         "first_tenth_ms_p50": first,
         "last_tenth_ms_p50": last,

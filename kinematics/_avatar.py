@@ -22,6 +22,7 @@ import pathlib
 import numpy as np
 from jax.typing import ArrayLike
 
+from ._atomic import atomic_path
 from ._bvh import BvhSkeleton
 from ._bvh_write import write_bvh
 from ._fk import forward_kinematics
@@ -232,12 +233,11 @@ def render_stick_figure(
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
     ani = animation.FuncAnimation(fig, draw, frames=len(pts), interval=1000.0 * stride / fps, blit=False)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
     writer = (
         animation.PillowWriter(fps=fps / stride)
         if path.suffix.lower() == ".gif"
         else animation.FFMpegWriter(fps=fps / stride)
     )
-    ani.save(tmp, writer=writer)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        ani.save(tmp, writer=writer)
     return path

@@ -21,6 +21,7 @@ from kinematics._geometry import safe_normalize as safe_normalize
 from kinematics._geometry import wrap_angle as wrap_angle
 from kinematics._geometry import yaw_of as yaw_of
 
+from ._cache import enable_compilation_cache as enable_compilation_cache
 from ._camera import CAMERA_FPS as CAMERA_FPS
 from ._camera import DEFAULT_MOUNT as DEFAULT_MOUNT
 from ._camera import PORTRAIT_ROLL_DEG as PORTRAIT_ROLL_DEG

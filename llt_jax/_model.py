@@ -3,7 +3,8 @@
 Two streams, one per foot: the 9 features of each frame are embedded, with (`frame_differences`, the
 default) their change since the previous frame and a flag, 19 inputs in all (features of invisible frames
 are zeroed first, differences are zero unless the foot is visible in both frames, and a learned "visible"
-embedding is added), a temporal position encoding is added, and
+embedding is added; with `odometry`, 5 more: each foot's planted-foot odometry, `_odometry`), a temporal
+position encoding is added, and
 self-attention blocks run whose keys are masked where that foot is invisible. A stream whose foot is never
 visible in the window is zeroed explicitly (a fully masked attention row would otherwise come out as the
 mean of all frames). Both streams are concatenated per frame, pass a fusion self-attention block, then an
@@ -32,6 +33,8 @@ import numpy as np
 from flax import nnx
 from jax import Array
 
+from kinematics._geometry import matrix_from_rot6d, safe_arctan2, wrap_angle
+
 N_FEATURES = 9
 DEFAULT_CHECKPOINT = pathlib.Path(__file__).resolve().parent / "checkpoints" / "default"
 
@@ -58,6 +61,10 @@ class LLTConfig:
     mlp_hidden: int = 128
     frame_differences: bool = True
     """Also embed each foot's change since the previous frame (zero unless the foot is visible in both)."""
+    odometry: bool = False
+    """Also embed each foot's planted-foot odometry: the planar motion of the camera's floor frame between
+    the previous frame and this one if the foot's toe, or its heel, stood still (zero unless the foot is
+    visible in both frames; `_odometry`)."""
     label_scale: tuple[float, float, float] = (1.0, 1.0, 0.05)
 
     def __post_init__(self):
@@ -179,6 +186,37 @@ def _frame_differences(x: Array, visible: Array) -> tuple[Array, Array]:
     return jnp.where(both, (x - prev) * DIFFERENCE_SCALE, 0.0), both.astype(x.dtype)
 
 
+ODOMETRY_CONTACTS = np.array([[0.15, 0.0, -0.09], [-0.05, 0.0, -0.09]], np.float32)
+"""Toe and heel contact points in the foot frame (m; origin at the ankle joint, x toward the toes): a
+nominal adult shoe (GAIT-STATS.md: ankle joint 0.117 m and toe joint 0.042 m above the floor when flat)."""
+ODOMETRY_SCALE = (10.0, 20.0)
+"""Odometry inputs are multiplied by these: displacement (m per frame), turn (rad per frame)."""
+N_ODOMETRY = 5
+
+
+def _odometry(x: Array, visible: Array) -> Array:
+    """Planted-foot odometry per foot and frame (DESIGN.md, leg odometry): where a contact point `c` of the
+    foot (toe, heel: `ODOMETRY_CONTACTS`) stands still in the world, the camera's floor frame turned by
+    `dpsi = psi(t-1) - psi(t)` (psi the foot's yaw in that frame) and moved by `d = p(t-1) - Rz(dpsi) p(t)`
+    (p the contact point's position in the frame) between frames t-1 and t. Returns (..., N, 2, 5) =
+    (d_toe xy, d_heel xy, dpsi) * `ODOMETRY_SCALE`, zero unless the foot is visible in both frames.
+    x: (..., N, 2, 9) features (translation, 6D rotation) with invisible frames zero."""
+    R = matrix_from_rot6d(x[..., 3:9])
+    psi = safe_arctan2(R[..., 1, 0], R[..., 0, 0])
+    contacts = jnp.asarray(ODOMETRY_CONTACTS, x.dtype)
+    p = (x[..., None, :3] + jnp.einsum("...ij,cj->...ci", R, contacts))[..., :2]  # (..., N, 2, C, 2)
+
+    psi_prev = jnp.concatenate([jnp.zeros_like(psi[..., :1, :]), psi[..., :-1, :]], axis=-2)
+    p_prev = jnp.concatenate([jnp.zeros_like(p[..., :1, :, :, :]), p[..., :-1, :, :, :]], axis=-4)
+    vis_prev = jnp.concatenate([jnp.zeros_like(visible[..., :1, :]), visible[..., :-1, :]], axis=-2)
+    dpsi = wrap_angle(psi_prev - psi)
+    c, s = jnp.cos(dpsi)[..., None], jnp.sin(dpsi)[..., None]
+    turned = jnp.stack([c * p[..., 0] - s * p[..., 1], s * p[..., 0] + c * p[..., 1]], -1)
+    d = (p_prev - turned).reshape(*p.shape[:-2], -1)
+    out = jnp.concatenate([d * ODOMETRY_SCALE[0], dpsi[..., None] * ODOMETRY_SCALE[1]], -1)
+    return jnp.where((visible & vis_prev)[..., None], out, 0.0)
+
+
 def _sinusoid(n: int, d: int) -> np.ndarray:
     """Fixed temporal position encoding (Vaswani et al. 2017), (n, d)."""
     pos = np.arange(n)[:, None]
@@ -195,7 +233,7 @@ class LowerLimbTransformer(nnx.Module):
     def __init__(self, config: LLTConfig, *, rngs: nnx.Rngs):
         c = config
         self.config = c
-        n_in = 2 * N_FEATURES + 1 if c.frame_differences else N_FEATURES
+        n_in = (2 * N_FEATURES + 1 if c.frame_differences else N_FEATURES) + (N_ODOMETRY if c.odometry else 0)
         self.embed = StackedLinear(2, n_in, c.d_foot, rngs=rngs)
         self.visible_embed = nnx.Param(jnp.zeros((2, c.d_foot), jnp.float32))
         self.position = nnx.Param(jnp.asarray(_sinusoid(c.window, c.d_foot)))
@@ -221,8 +259,12 @@ class LowerLimbTransformer(nnx.Module):
         vis = visible[..., None].astype(jnp.float32)
         # Zero invisible frames' features so that nothing downstream can depend on them.
         x = jnp.where(visible[..., None], features.astype(jnp.float32), 0.0)
+        parts = [x]
         if c.frame_differences:
-            x = jnp.concatenate([x, *_frame_differences(x, visible)], axis=-1)
+            parts += _frame_differences(x, visible)
+        if c.odometry:
+            parts.append(_odometry(x, visible))
+        x = jnp.concatenate(parts, axis=-1) if len(parts) > 1 else x
         x = self.embed(x)
         x = x + vis * _lift(self.visible_embed[...], x.ndim) + _lift(self.position[...][:, None, :], x.ndim)
         for block in self.foot_blocks:
@@ -248,8 +290,7 @@ ApplyFn = Callable[[Any, Array, Array], Array]
 
 def init_model(config: LLTConfig, key: Array) -> tuple[ApplyFn, Any]:
     """A fresh model as `(apply_fn, params)`; `params` is a pure nested dict of arrays."""
-    graphdef, _ = abstract_params(config)
-    return make_apply(graphdef), _init_params(config, key)
+    return apply_for(config), _init_params(config, key)
 
 
 @functools.partial(jax.jit, static_argnums=0)
@@ -277,16 +318,41 @@ def count_params(params: Any) -> int:
     return int(sum(np.size(p) for p in jax.tree_util.tree_leaves(params)))
 
 
+@functools.cache
+def apply_for(config: LLTConfig) -> ApplyFn:
+    """The one `apply_fn` of every model of `config` in this process: a function that jitted code takes
+    as static (the tracker does) is then the same object for every load, and compiles once."""
+    graphdef, _ = abstract_params(config)
+    return make_apply(graphdef)
+
+
+_LOADED: dict[tuple, tuple[ApplyFn, Any, LLTConfig]] = {}
+
+
+def _checkpoint_key(path: pathlib.Path) -> tuple:
+    """What identifies a checkpoint's contents on disk: its resolved path and its step folders with their
+    modification times (a new or rewritten step gives a new key)."""
+    path = path.resolve()
+    if not path.exists():
+        return (str(path),)
+    steps = sorted(p for p in path.iterdir() if p.name.isdigit()) if path.is_dir() else []
+    return (str(path), path.stat().st_mtime_ns, *((p.name, p.stat().st_mtime_ns) for p in steps))
+
+
 def load_model(checkpoint: str | pathlib.Path | None = None) -> tuple[ApplyFn, Any, LLTConfig]:
     """`(apply_fn, params, config)` of a trained model; the shipped one when `checkpoint` is None.
 
     `checkpoint` is a directory written by `llt train` (its latest step is used) or a single step
     directory. `apply_fn(params, features (..., N, 2, 9), visible (..., N, 2)) -> (..., N, 3)` is pure:
-    `jax.jit(apply_fn)` it once and call that.
+    `jax.jit(apply_fn)` it once and call that. A checkpoint is read once per process (again only when its
+    step folders change on disk), and every model of one config shares one `apply_fn` (`apply_for`), so
+    trackers built from it compile their step once.
     """
     from .checkpoint import restore_params  # Orbax loads here, not on `import llt_jax`
 
     path = DEFAULT_CHECKPOINT if checkpoint is None else pathlib.Path(checkpoint)
-    config, params = restore_params(path)
-    graphdef, _ = abstract_params(config)
-    return make_apply(graphdef), params, config
+    key = _checkpoint_key(path)
+    if key not in _LOADED:
+        config, params = restore_params(path)
+        _LOADED[key] = (apply_for(config), params, config)
+    return _LOADED[key]

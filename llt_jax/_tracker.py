@@ -96,24 +96,28 @@ class Tracker:
     horizon_s: float = 0.3
     decay_s: float = 0.4
     upsample: int = 1
-    """Window slots per frame (data slower than the model): the frame, and before it slots interpolated
-    from the previous frame (seen where both frames saw the foot)."""
+    """p of `resampling`: the window gets `upsample` slots at the model's rate ..."""
     downsample: int = 1
-    """Frames per window slot (data faster than the model): every `downsample`-th frame enters the window."""
+    """... for every `downsample` frames of data (`_frame_slots`, `_slot_features`)."""
+
+    @property
+    def max_slots(self) -> int:
+        """The most slots one frame adds: ceil(p / q)."""
+        return -(-self.upsample // self.downsample)
 
 
 def resampling(fps: float, model_fps: float) -> tuple[int, int]:
-    """`(upsample, downsample)` of data at `fps` for a model trained at `model_fps`: (k, 1) where the data
-    is k times slower (15 fps for a 30 fps model), (1, k) where it is k times faster (60, 90 fps), (1, 1)
-    where the rates are within 5 % or not in an integer ratio (then the model runs frame for slot)."""
+    """`(p, q)`: the tracker's window gets p slots at the model's rate for every q frames of data at `fps`,
+    `p / q` the ratio `model_fps / fps` as a fraction with a denominator up to 16: (2, 1) at 15 fps for a
+    30 fps model, (1, 2) at 60 fps, (6, 5) at 25 fps; (1, 1) where the rates are within 5 % (frame for
+    slot)."""
+    import fractions
+
     ratio = float(model_fps) / float(fps)
     if abs(ratio - 1.0) <= 0.05:
         return 1, 1
-    if ratio > 1 and round(ratio) >= 2 and abs(ratio - round(ratio)) < 0.05 * ratio:
-        return int(round(ratio)), 1
-    if ratio < 1 and round(1 / ratio) >= 2 and abs(1 / ratio - round(1 / ratio)) < 0.05 / ratio:
-        return 1, int(round(1 / ratio))
-    return 1, 1
+    frac = fractions.Fraction(ratio).limit_denominator(16)
+    return frac.numerator, frac.denominator
 
 
 def make_tracker(
@@ -138,9 +142,10 @@ def make_tracker(
       ik_iterations: Levenberg-Marquardt steps per frame after the warm start (4: the previous frame's
         solution is already close; tests/test_tracker.py checks the feet land within a millimetre).
       model_fps: the rate the model was trained at (`llt_jax.CAMERA_FPS`, the shipped model's, by
-        default). Data at an integer fraction or multiple of it (15 or 60 fps for a 30 fps model) is
-        resampled to it in the window: interpolated slots between frames, or every k-th frame. Other
-        rates run frame for slot, which the model was not trained for.
+        default). Data at another rate (15, 25, 60 fps for a 30 fps model; `resampling`) is resampled to it
+        in the window: each slot at the model's rate is interpolated from the two frames around it (taken
+        from the nearer one where only that one saw the foot). The slots follow the nominal `fps`, frame
+        by frame; the trunk integrates over the real time steps.
     """
     from ._model import load_model
 
@@ -150,6 +155,19 @@ def make_tracker(
     T_waist_camera = jnp.asarray(T_waist_camera, jnp.float32)
     if T_waist_camera.shape != (4, 4):
         raise ValueError(f"T_waist_camera must be (4, 4), got {T_waist_camera.shape}")
+    for name, value in (("template", template), ("T_waist_camera", T_waist_camera)):
+        if not bool(jnp.all(jnp.isfinite(value))):
+            raise ValueError(
+                f"{name} holds a value that is not finite (NaN or infinity): {np.asarray(value)}"
+            )
+    R = np.asarray(T_waist_camera[:3, :3], np.float64)
+    if (
+        np.abs(R.T @ R - np.eye(3)).max() > 1e-3
+        or np.abs(np.asarray(T_waist_camera[3]) - [0, 0, 0, 1]).max() > 1e-6
+    ):
+        raise ValueError(
+            "T_waist_camera must be a rigid transform (a rotation, a translation, last row 0 0 0 1)"
+        )
     if not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps must be a positive number of frames per second, got {fps}")
     from ._camera import CAMERA_FPS
@@ -200,6 +218,10 @@ class TrackerState(NamedTuple):
     extrapolation: kin.ExtrapolationState
     q: Array
     """Shape: (J,). The last frame's joint angles (IK warm start)."""
+    last_features: Array | None = None
+    """Shape: (2, 9). The last frame's own features (the window's slots may be resampled from it)."""
+    last_visible: Array | None = None
+    """Shape: (2,) bool."""
 
 
 class TrackerFrame(NamedTuple):
@@ -241,6 +263,8 @@ def init_state(tracker: Tracker, time: ArrayLike = 0.0, device: jax.Device | Non
         frames=jnp.zeros((), jnp.int32),
         extrapolation=kin.init_extrapolation(tracker.history),
         q=jnp.asarray(tracker.skeleton.q_neutral, jnp.float32),
+        last_features=jnp.zeros((2, N_FEATURES), jnp.float32),
+        last_visible=jnp.zeros(2, bool),
     )
     return jax.device_put(state, jax.devices()[0] if device is None else device)
 
@@ -303,33 +327,61 @@ def _legs(tracker: Tracker, extrapolation, q_prev, T_camera_foot, visible, time)
     return extrapolation, targets, q
 
 
-def _slots(tracker: Tracker, prev, prev_visible, features, visible):
-    """The window slots (k, 2, 9), (k, 2) that one frame adds when the data is `upsample` times slower
-    than the model: slots interpolated from the previous frame, then the frame itself."""
-    k = tracker.upsample
-    w = (jnp.arange(1, k, dtype=features.dtype) / k)[:, None, None]
-    both = prev_visible & visible
-    between = jnp.where(both[None, :, None], prev[None] + (features - prev)[None] * w, 0.0)
-    slot_features = jnp.concatenate([between, features[None]], 0)
-    slot_visible = jnp.concatenate([jnp.broadcast_to(both, (k - 1, 2)), visible[None]], 0)
-    return slot_features, slot_visible
+NEAREST_SLOT = 0.25
+"""A slot within this fraction of a frame interval from a frame that saw the foot, where the other frame
+did not, takes that frame's features (else it is invisible)."""
+
+
+def _frame_slots(tracker: Tracker, i):
+    """(first slot index, number of slots) that frame `i` (int, any shape) adds to the window: slot m at
+    the model's rate sits at frame m q / p, and frame i adds the slots in (i - 1, i] (frame 0: slot 0).
+    Integer arithmetic, so the step and the batch agree exactly."""
+    p, q = tracker.upsample, tracker.downsample
+    last = (p * i) // q
+    first = jnp.where(i > 0, (p * (i - 1)) // q + 1, 0)
+    return first, last - first + 1
+
+
+def _slot_features(tracker: Tracker, first, i, prev, prev_visible, features, visible):
+    """The `max_slots` candidate slots (K, 2, 9), (K, 2) that frame `i` may add, from slot `first` on
+    (the first `_frame_slots` count of them are used). A slot at fraction w of the way from the previous
+    frame to this one is interpolated where both frames saw the foot, else taken from the nearer frame
+    where that one saw it; w = 1 is this frame itself."""
+    p, q = tracker.upsample, tracker.downsample
+    m = first + jnp.arange(tracker.max_slots)
+    w = (m * q - (i - 1) * p).astype(features.dtype) / p  # (K,), in (0, 1] for the used slots
+    own = (w >= 1.0)[:, None]  # (K, 1): the frame itself
+    near = (w >= 1.0 - NEAREST_SLOT)[:, None]  # close enough to this frame to stand for it
+    near_prev = (w <= NEAREST_SLOT)[:, None]  # ... or to the previous frame
+    both = (prev_visible & visible)[None]
+    interpolated = prev[None] + (features - prev)[None] * w[:, None, None]
+    from_frame = (own | near) & visible[None]
+    from_prev = ~own & near_prev & prev_visible[None]
+    slot = jnp.where(
+        (own | ~both)[..., None],
+        jnp.where(from_frame[..., None], features[None], jnp.where(from_prev[..., None], prev[None], 0.0)),
+        interpolated,
+    )
+    slot_visible = jnp.where(own, visible[None], both | from_frame | from_prev)
+    return slot, slot_visible
 
 
 def _push(tracker: Tracker, state: TrackerState, features, visible):
-    """The window after this frame, at the model's rate (`Tracker.upsample`, `Tracker.downsample`)."""
-    if tracker.upsample > 1:
-        k = tracker.upsample
-        slots, slots_visible = _slots(tracker, state.features[-1], state.visible[-1], features, visible)
+    """The window after this frame, at the model's rate (`resampling`)."""
+    if tracker.upsample == tracker.downsample:
         return (
-            jnp.concatenate([state.features[k:], slots], 0),
-            jnp.concatenate([state.visible[k:], slots_visible], 0),
+            jnp.concatenate([state.features[1:], features[None]], 0),
+            jnp.concatenate([state.visible[1:], visible[None]], 0),
         )
-    window = jnp.concatenate([state.features[1:], features[None]], 0)
-    window_visible = jnp.concatenate([state.visible[1:], visible[None]], 0)
-    if tracker.downsample > 1:
-        enters = state.frames % tracker.downsample == 0
-        window = jnp.where(enters, window, state.features)
-        window_visible = jnp.where(enters, window_visible, state.visible)
+    first, count = _frame_slots(tracker, state.frames)
+    slots, slots_visible = _slot_features(
+        tracker, first, state.frames, state.last_features, state.last_visible, features, visible
+    )
+    n = tracker.window
+    window = jax.lax.dynamic_slice_in_dim(jnp.concatenate([state.features, slots], 0), count, n, 0)
+    window_visible = jax.lax.dynamic_slice_in_dim(
+        jnp.concatenate([state.visible, slots_visible], 0), count, n, 0
+    )
     return window, window_visible
 
 
@@ -362,6 +414,8 @@ def _step(tracker: Tracker, state: TrackerState, markers, marker_visible, floor_
         frames=state.frames + 1,
         extrapolation=extrapolation,
         q=q,
+        last_features=features,
+        last_visible=visible,
     )
     out = TrackerFrame(
         time=time,
@@ -394,7 +448,22 @@ def tracker_step(
     Returns the new state and this frame's `TrackerFrame`. Jitted; the shapes never change, so it
     compiles once per `Tracker`.
     """
-    return _step_jit(tracker, state, markers, marker_visible, floor_normal_camera, time)
+    return _step_jit(tracker, state, *_canonical(markers, marker_visible, floor_normal_camera, time))
+
+
+def _canonical(markers, marker_visible, floor_normal_camera, time):
+    """The step's per-frame arguments with fixed dtypes and no weak types, so that a Python float, a
+    NumPy float64 or an int for `time` (and float64 markers) reach the compiled step as the same types."""
+
+    def fixed(x, dtype):  # host data converted on the host (no conversion program to compile)
+        return jnp.asarray(x, dtype) if isinstance(x, jax.Array) else np.asarray(x, dtype)
+
+    return (
+        fixed(markers, np.float32),
+        fixed(marker_visible, bool),
+        fixed(floor_normal_camera, np.float32),
+        fixed(time, np.float32),
+    )
 
 
 @functools.partial(jax.jit, static_argnames=("chunk", "legs"))
@@ -403,20 +472,23 @@ def _batch(tracker: Tracker, markers, marker_visible, normals, times, chunk: int
     normal = _safe_normal(tracker, normals)
     features, visible, fit_kind, T_camera_foot = _features(tracker, markers, marker_visible, normal)
     # The window slots at the model's rate, and the last slot of each frame's window.
-    if tracker.upsample > 1:
-        k = tracker.upsample
+    if tracker.upsample == tracker.downsample:
+        slots, slots_visible, ends = features, visible, jnp.arange(T)
+    else:  # every frame's slots, written at their global slot index
+        p, q = tracker.upsample, tracker.downsample
+        i = jnp.arange(T)
+        first, count = _frame_slots(tracker, i)
         prev = jnp.concatenate([jnp.zeros((1, 2, N_FEATURES), features.dtype), features[:-1]], 0)
         prev_visible = jnp.concatenate([jnp.zeros((1, 2), bool), visible[:-1]], 0)
-        slots, slots_visible = jax.vmap(functools.partial(_slots, tracker))(
-            prev, prev_visible, features, visible
+        cand, cand_visible = jax.vmap(functools.partial(_slot_features, tracker))(
+            first, i, prev, prev_visible, features, visible
         )
-        slots, slots_visible = slots.reshape(T * k, 2, N_FEATURES), slots_visible.reshape(T * k, 2)
-        ends = jnp.arange(T) * k + k - 1
-    elif tracker.downsample > 1:
-        slots, slots_visible = features[:: tracker.downsample], visible[:: tracker.downsample]
-        ends = jnp.arange(T) // tracker.downsample
-    else:
-        slots, slots_visible, ends = features, visible, jnp.arange(T)
+        M = (p * (T - 1)) // q + 1
+        k = jnp.arange(tracker.max_slots)
+        index = jnp.where(k[None] < count[:, None], first[:, None] + k[None], M)  # M: not used, dropped
+        slots = jnp.zeros((M, 2, N_FEATURES), features.dtype).at[index].set(cand, mode="drop")
+        slots_visible = jnp.zeros((M, 2), bool).at[index].set(cand_visible, mode="drop")
+        ends = (p * i) // q
     # The LLT on every frame's window (N - 1 invisible slots before the first, as the stream starts).
     padded = jnp.concatenate([jnp.zeros((n - 1, 2, N_FEATURES), features.dtype), slots], 0)
     padded_visible = jnp.concatenate([jnp.zeros((n - 1, 2), bool), slots_visible], 0)
@@ -491,6 +563,25 @@ def track_batch(
     )
 
 
+_CONSTANT_STEPS: dict[int, tuple[Any, Callable]] = {}
+
+
+def _constant_step(tracker: Tracker) -> Callable:
+    """The step jitted with the tracker's arrays as constants rather than arguments (XLA folds their
+    layouts, which lowers the per-frame latency at batch 1; benchmarks/realtime.py measures it), one per
+    `Tracker` object: every `StreamingTracker` of one tracker shares the compiled program (a second one
+    compiled it again: a frozen frame of seconds in a live stream)."""
+    import weakref
+
+    key = id(tracker)
+    entry = _CONSTANT_STEPS.get(key)
+    if entry is None or entry[0]() is not tracker:
+        ref = weakref.ref(tracker, lambda _, steps=_CONSTANT_STEPS: steps.pop(key, None))
+        entry = (ref, jax.jit(functools.partial(_step, tracker)))
+        _CONSTANT_STEPS[key] = entry
+    return entry[1]
+
+
 class StreamingTracker:
     """A convenience around `tracker_step` for live use: holds the state, takes timestamps in any epoch
     (float64 on the host; the jitted step sees seconds since the first frame, float32-safe) and runs the
@@ -504,9 +595,7 @@ class StreamingTracker:
     def __init__(self, tracker: Tracker, vision_config: Any = None):
         self.tracker = tracker
         self.state = init_state(tracker)
-        # The tracker's arrays as constants of the compiled step rather than arguments: XLA folds their
-        # layouts, which lowers the per-frame latency at batch 1 (benchmarks/realtime.py measures it).
-        self._step = jax.jit(functools.partial(_step, tracker))
+        self._step = _constant_step(tracker)
         self._template = np.asarray(tracker.template)  # for the front end's checks, copied once
         self.origin: float | None = None
         self.last_time: float | None = None  # seconds since `origin`, float64 on the host
@@ -552,7 +641,7 @@ class StreamingTracker:
             self.dropped += 1
             return None
         self.last_time = t
-        self.state, out = self._step(self.state, markers, marker_visible, floor_normal_camera, np.float32(t))
+        self.state, out = self._step(self.state, *_canonical(markers, marker_visible, floor_normal_camera, t))
         return out
 
     def push_frame(self, frame) -> TrackerFrame | None:

@@ -32,3 +32,28 @@ def test_bad_argument_is_an_error_without_traceback(capsys):
     assert cli.main(["demo", "--workers", "0"]) == 2
     err = capsys.readouterr().err
     assert "--workers must be at least 1" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    "flag, value, message",
+    [
+        ("--minutes", "0", "--minutes must be a positive number, got 0"),
+        ("--minutes", "-1", "--minutes must be a positive number, got -1"),
+        ("--lr", "-1", "--lr must be a positive number, got -1"),
+        ("--lr", "nan", "--lr must be a positive number, got nan"),
+        ("--epochs", "0", "--epochs must be a positive number"),
+        ("--batch-size", "-4", "--batch-size must be a positive number"),
+        ("--max-steps", "0", "--max-steps must be a positive number"),
+        ("--drift-weight", "-0.5", "--drift-weight must be zero or more"),
+        ("--val-fraction", "1", "--val-fraction must be in [0, 1)"),
+    ],
+)
+def test_train_refuses_numbers_no_run_can_use(tmp_path, capsys, flag, value, message):
+    # refused before any data is read: the data folder need not exist
+    assert (
+        cli.main(["train", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "run"), flag, value])
+        == 2
+    )
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not (tmp_path / "run").exists()

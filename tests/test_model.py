@@ -16,11 +16,16 @@ from llt_jax import LLTConfig, init_model
 TINY = LLTConfig(window=8, d_foot=16, foot_layers=1, fusion_layers=1, heads=2, mlp_hidden=16)
 
 
-@pytest.fixture(scope="module", params=[False, True], ids=["features", "with-differences"])
+@pytest.fixture(
+    scope="module",
+    params=[(False, False), (True, False), (True, True)],
+    ids=["features", "with-differences", "with-odometry"],
+)
 def tiny(request):
-    # Every law below holds with and without the frame-difference inputs.
+    # Every law below holds with and without the frame-difference and odometry inputs.
+    differences, odometry = request.param
     apply_fn, params = init_model(
-        dataclasses.replace(TINY, frame_differences=request.param), jax.random.key(0)
+        dataclasses.replace(TINY, frame_differences=differences, odometry=odometry), jax.random.key(0)
     )
     # Perturb the zero-initialised parameters (biases, norms) so that every path carries signal.
     rng = np.random.default_rng(1)
@@ -114,7 +119,10 @@ def test_shipped_model_loads_and_runs():
     from llt_jax import load_model
 
     apply_fn, params, config = load_model()
-    assert config == LLTConfig()  # the shipped checkpoint has the default architecture
+    # the shipped checkpoint: the default architecture with the odometry inputs, the default preset's model
+    from training.learn.train import MODEL_PRESETS
+
+    assert config == LLTConfig(odometry=True) == MODEL_PRESETS["default"]
     feats, vis = jnp.zeros((config.window, 2, 9), jnp.float32), jnp.zeros((config.window, 2), bool)
     out = jax.jit(apply_fn)(params, feats, vis.at[:, 0].set(True))
     assert out.shape == (config.window, 3) and bool(jnp.all(jnp.isfinite(out)))
@@ -127,3 +135,55 @@ def test_small_and_large_batches_take_the_same_math(tiny):
     feats, vis = _inputs(5, (1,))
     many = f(params, jnp.repeat(feats, 40, 0), jnp.repeat(vis, 40, 0))  # 40 x 8 rows > 256
     np.testing.assert_allclose(np.asarray(many[:1]), np.asarray(f(params, feats, vis)), rtol=1e-5, atol=1e-6)
+
+
+def _planar(psi, p):
+    c, s = np.cos(psi), np.sin(psi)
+    T = np.eye(4)
+    T[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    T[:2, 3] = p
+    return T
+
+
+def _rot_y(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def test_odometry_gives_the_floor_frames_motion_about_the_point_that_stood_still():
+    """Leg odometry's law: the camera's floor frame F(t) moves by (d, dpsi) between frames; a foot whose toe
+    (or whole sole) stands still in the world yields exactly that motion in its toe entries."""
+    from kinematics._geometry import rot6d_from_matrix
+    from llt_jax._model import ODOMETRY_CONTACTS, ODOMETRY_SCALE, _odometry
+
+    rng = np.random.default_rng(5)
+    toe, heel = ODOMETRY_CONTACTS.astype(np.float64)
+    floors = [_planar(0.3, [0.2, -0.1])]
+    for _ in range(3):  # each step: a known planar motion of the floor frame, in the previous frame
+        floors.append(floors[-1] @ _planar(rng.uniform(-0.05, 0.05), rng.uniform(-0.06, 0.06, 2)))
+    R0 = _planar(-0.4, [0, 0])[:3, :3] @ _rot_y(0.2)
+    T_world_foot = [np.eye(4) for _ in floors]
+    for k, pitch in enumerate([0.2, 0.2, 0.35, 0.5]):  # flat, then rolling over a toe fixed in the world
+        R = _planar(-0.4, [0, 0])[:3, :3] @ _rot_y(pitch)
+        T_world_foot[k][:3, :3] = R
+        T_world_foot[k][:3, 3] = np.array([1.0, 0.5, 0.09]) + R0 @ toe - R @ toe
+    feats = []
+    for F, T in zip(floors, T_world_foot, strict=True):
+        A = np.linalg.inv(F) @ T  # the foot in the floor frame
+        f = np.concatenate([A[:3, 3], np.asarray(rot6d_from_matrix(A[:3, :3]))])
+        feats.append([f, np.zeros(9)])  # the right foot unseen
+    feats = jnp.asarray(np.array(feats), jnp.float32)
+    visible = jnp.asarray(np.array([[True, False]] * 4))
+    odo = np.asarray(_odometry(jnp.where(visible[..., None], feats, 0.0), visible))
+    assert odo.shape == (4, 2, 5)
+    np.testing.assert_array_equal(odo[0], 0.0)  # no previous frame
+    np.testing.assert_array_equal(odo[:, 1], 0.0)  # the unseen foot
+    for k in range(1, 4):
+        step = np.linalg.inv(floors[k - 1]) @ floors[k]
+        dpsi = np.arctan2(step[1, 0], step[0, 0])
+        np.testing.assert_allclose(odo[k, 0, 4] / ODOMETRY_SCALE[1], dpsi, atol=2e-6)
+        np.testing.assert_allclose(odo[k, 0, 0:2] / ODOMETRY_SCALE[0], step[:2, 3], atol=2e-6)
+        if k == 1:  # the foot still flat: the heel stood still too
+            np.testing.assert_allclose(odo[k, 0, 2:4] / ODOMETRY_SCALE[0], step[:2, 3], atol=2e-6)
+        else:  # rolling over the toe: the heel rose and moved, its entries are not the motion
+            assert np.abs(odo[k, 0, 2:4] / ODOMETRY_SCALE[0] - step[:2, 3]).max() > 5e-3

@@ -140,13 +140,13 @@ def test_missing_or_bad_intrinsics_and_keys(tmp_path):
         FolderSource(path)
     npz = tmp_path / "r.npz"
     np.savez(npz, colour=colour, depth=depth, timestamps=t)
-    with pytest.raises(ValueError, match="key 'intrinsics' missing"):
+    with pytest.raises(ValueError, match="read as an RGB-D recording .*key 'intrinsics' is missing"):
         open_recording(npz)
     np.savez(npz, colour=colour, depth=depth[:2], timestamps=t, intrinsics=K)
     with pytest.raises(ValueError, match="4, 2 and 4 frames"):
         open_recording(npz)
     (tmp_path / "junk.npz").write_bytes(b"junk")
-    with pytest.raises(ValueError, match="not a readable .npz"):
+    with pytest.raises(ValueError, match="not a .npz recording \\(not a zip archive\\)"):
         open_recording(tmp_path / "junk.npz")
     with pytest.raises(ValueError, match="unknown recording format '.avi'"):
         (tmp_path / "x.avi").write_bytes(b"")

@@ -59,10 +59,13 @@ def _write_raw(path, arrays):
         (lambda a: a.update(subject=np.asarray("{not json")), "key 'subject'"),
         (lambda a: a.update(fps=np.asarray(25.0)), "key 'fps' has dtype"),
         (lambda a: a.update(legs_world=a["legs_world"][:, :, :2]), "key 'legs_world'"),
+        (lambda a: a["template"].__setitem__((0, 1, 2), np.nan), "key 'template' contains NaN"),
+        (lambda a: a["T_waist_camera"].__setitem__((0, 3), np.inf), "key 'T_waist_camera' contains NaN"),
+        (lambda a: a["intrinsics"].__setitem__(0, np.nan), "key 'intrinsics' contains NaN"),
     ],
 )
 def test_bad_files_name_the_file_and_key(tmp_path, session, change, message):
-    arrays = dict(session)
+    arrays = {k: np.array(v, copy=True) for k, v in session.items()}
     change(arrays)
     path = _write_raw(tmp_path / "bad.npz", arrays)
     with pytest.raises(ValueError, match=message) as info:
@@ -77,7 +80,7 @@ def test_unreadable_files(tmp_path):
     with pytest.raises(FileNotFoundError, match="nothing.npz"):
         ses.load_session(tmp_path / "nothing.npz")
     (tmp_path / "junk.npz").write_bytes(b"not a zip file")
-    with pytest.raises(ValueError, match="junk.npz"):
+    with pytest.raises(ValueError, match="junk.npz: not a .npz session file \\(not a zip archive\\)"):
         ses.load_session(tmp_path / "junk.npz")
     np.savez(tmp_path / "pickled.npz", markers=np.array([{"a": 1}], dtype=object))
     with pytest.raises(ValueError, match="pickled.npz"):
@@ -180,3 +183,42 @@ def test_labels_are_exactly_llt_jax_labels_of_the_stored_poses(session, window):
     np.testing.assert_array_equal(valid, np.asarray(want_valid))
     if window == 0:
         np.testing.assert_array_equal(got, session["labels"])
+
+
+def test_outputs_respect_the_umask(tmp_path, session):
+    """Sessions, BVH files, JSON reports and profiles are written atomically with the mode of any new file
+    (0666 less the umask), not mkstemp's 0600; a failed write leaves nothing behind."""
+    import os
+
+    import kinematics as kin
+    from kinematics._atomic import atomic_write
+    from training.app.profile import make_profile, save_profile
+
+    skeleton = kin.BvhSkeleton(
+        ("Hips", "Leg"), (-1, 0), np.array([[0.0, 0, 0], [0, -40.0, 0]]), (1,), np.zeros((1, 3))
+    )
+    for mask in (0o022, 0o077, 0o002):
+        old = os.umask(mask)
+        try:
+            out = tmp_path / f"m{mask:o}"
+            paths = [
+                ses.save_session(out / "s.npz", session),
+                kin.write_bvh(
+                    out / "a.bvh", skeleton, np.tile(np.eye(3), (2, 2, 1, 1)), np.zeros((2, 3)), 30.0
+                ),
+                save_profile(
+                    out / "me.json", make_profile(session["template"], None, None, {"kind": "test"})
+                ),
+            ]
+            with atomic_write(out / "r.json") as f:
+                f.write("{}")
+            paths.append(out / "r.json")
+        finally:
+            os.umask(old)
+        for p in paths:
+            assert (p.stat().st_mode & 0o777) == (0o666 & ~mask), (p.name, oct(mask), oct(p.stat().st_mode))
+        with pytest.raises(RuntimeError), atomic_write(out / "r.json") as f:
+            f.write("half")
+            raise RuntimeError("interrupted")
+        assert (out / "r.json").read_text() == "{}"
+        assert sorted(p.name for p in out.iterdir()) == ["a.bvh", "me.json", "r.json", "s.npz"]

@@ -131,8 +131,9 @@ def test_stream_and_batch_runs_agree(tmp_path, session_file):
                 continue
             assert abs(value - other) <= 1e-6, (name, key, value, other)
             compared += 1
-    for key in ("ate_m", "drift_pct"):
-        assert abs(tracked["trajectory"][key] - evaluated["trajectory"][key]) <= 1e-6, key
+    for key in ("ate_m", "drift_pct"):  # to 1e-6 relative: a drift of 22 % is float32 to 2e-6 %
+        a, b = tracked["trajectory"][key], evaluated["trajectory"][key]
+        assert abs(a - b) <= 1e-6 * max(1.0, abs(a)), (key, a, b)
     assert compared >= 12
 
 
@@ -179,8 +180,22 @@ def test_bad_inputs_are_named(tmp_path, session_file, capsys):
     assert "apply to recordings only" in capsys.readouterr().err
     assert main(["track", str(session_file), "--out", str(tmp_path / "o"), "--realtime"]) == 2
     assert "--stream" in capsys.readouterr().err
-    with pytest.raises(ValueError, match="udp://HOST:PORT"):
-        parse_stream_url("udp://127.0.0.1")
+    for url in ("udp://127.0.0.1", "udp://host:notaport", "udp://host:70000", "udp://host:0", "udp://:9870"):
+        with pytest.raises(ValueError, match="udp://HOST:PORT") as err:
+            parse_stream_url(url)
+        assert repr(url) in str(err.value)
+    # a session file that lacks markers is named as such, not read as a recording
+    from training.data.session import load_session
+
+    broken = {k: v for k, v in load_session(session_file).items() if k != "markers"}
+    np.savez(tmp_path / "broken.npz", **broken)
+    assert main(["track", str(tmp_path / "broken.npz"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "read as a session" in err and "'markers'" in err and "colour" not in err
+    (tmp_path / "text.npz").write_text("not a zip")
+    assert main(["track", str(tmp_path / "text.npz"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "text.npz" in err and "not a zip archive" in err and "pickle" not in err
     assert parse_stream_url("udp://localhost:9870") == ("localhost", 9870)
 
 
@@ -229,12 +244,13 @@ def test_mount_option_is_checked():
     np.testing.assert_array_equal(simulated["T_waist_camera"], np.eye(4))
 
 
-def test_rate_warning_only_where_the_tracker_cannot_resample():
+def test_rate_warning_only_where_most_slots_are_interpolated():
     from training.app.track import rate_warning
 
-    for fps in (30.0, 29.97, 15.0, 60.0, 90.0):
+    for fps in (30.0, 29.97, 25.0, 24.0, 60.0, 90.0):
         assert rate_warning({"fps": np.asarray(fps)}, "x") is None, fps
-    assert "25 fps" in rate_warning({"fps": np.asarray(25.0)}, "x")
+    for fps in (15.0, 6.0):
+        assert f"runs at {fps:g} fps" in rate_warning({"fps": np.asarray(fps)}, "x")
 
 
 def test_camera_panel_turns_forward_up():
@@ -271,3 +287,77 @@ def test_camera_panel_turns_forward_up():
 
     # the left foot's circle (ahead) above the right foot's (behind) once turned
     assert row_of(turned, video._FOOT_COLOURS[0]) < row_of(turned, video._FOOT_COLOURS[1])
+
+
+def test_profile_is_written_once_and_reused(tmp_path, capsys):
+    """--profile: the first run calibrates and writes it; later runs skip the calibration and take the
+    template, mount and leg lengths from it; a damaged profile is refused with the file and key named."""
+    from llt_jax.recording import write_recording
+    from training.app.profile import load_profile
+    from training.data.session import load_session
+    from training.sim.render import RenderConfig, render_session
+
+    s = simulate_session(0, 1.0, fps=30.0, plan=(("stand", 1.2, 0.0, 0.0), ("walk", 0.6, 1.1, 0.0)))
+    r = render_session(s, RenderConfig(exposure_s=0.0))
+    rec = tmp_path / "real.npz"  # no ground truth: as from a real camera
+    write_recording(
+        rec,
+        r["colour"],
+        r["depth"],
+        r["timestamps"],
+        r["intrinsics"],
+        floor_normal_camera=r["floor_normal_camera"],
+    )
+    me = tmp_path / "me.json"
+    common = ["--standing-seconds", "0.8", "--profile", str(me)]
+    assert main(["markers", str(rec), "--out", str(tmp_path / "a.npz"), *common, "--height", "1.9"]) == 0
+    assert "wrote profile" in capsys.readouterr().out
+    profile = load_profile(me)
+    a = load_session(tmp_path / "a.npz")
+    np.testing.assert_allclose(profile.template, a["template"], atol=1e-6)
+    assert profile.mount == "85,0.35,-90" and profile.calibration["kind"].startswith("standing")
+    assert profile.subject["leg_length"] == pytest.approx(0.475 * 1.9)
+    assert json.loads(str(a["subject"]))["leg_length"] == pytest.approx(0.475 * 1.9, rel=1e-5)
+
+    # the next run: no calibration; the profile's template (edited here to tell it apart) is the session's
+    data = json.loads(me.read_text())
+    data["template"][0][0][0] += 0.004
+    data["mount"] = "80,0.3,-90"
+    me.write_text(json.dumps(data))
+    assert main(["markers", str(rec), "--out", str(tmp_path / "b.npz"), *common]) == 0
+    assert "no calibration" in capsys.readouterr().out
+    b = load_session(tmp_path / "b.npz")
+    np.testing.assert_allclose(b["template"], np.asarray(data["template"]), atol=1e-6)
+    import llt_jax as L
+
+    np.testing.assert_allclose(b["T_waist_camera"], L.Mount.parse("80,0.3,-90").transform(), atol=1e-6)
+    assert (
+        main(
+            [
+                "track",
+                str(tmp_path / "b.npz"),
+                "--out",
+                str(tmp_path / "o"),
+                "--no-video",
+                "--profile",
+                str(me),
+            ]
+        )
+        == 0
+    )
+    assert "camera mount: 85" not in capsys.readouterr().out  # the profile's mount, not the default rig's
+
+    for bad, what in (
+        ("{not json", "not JSON"),
+        (json.dumps({**data, "template": [[[float("nan")] * 3] * 3] * 2}), "not finite"),
+        (json.dumps({**data, "mount": "85"}), "'mount'"),
+        (json.dumps({**data, "subject": {"leg_length": -1}}), "subject.leg_length"),
+        (json.dumps({k: v for k, v in data.items() if k != "template"}), "'template' missing"),
+    ):
+        me.write_text(bad)
+        assert main(["markers", str(rec), "--out", str(tmp_path / "c.npz"), *common]) != 0
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and str(me) in err and what in err, err
+    save_session(tmp_path / "sim.npz", s)
+    assert main(["track", str(tmp_path / "sim.npz"), "--out", str(tmp_path / "p"), "--profile", str(me)]) != 0
+    assert "knows its camera mount" in capsys.readouterr().err

@@ -150,10 +150,14 @@ def _constant_model(labels):
 
 
 def test_integration_uses_real_time_steps(session):
-    # A model that always answers 1 m/s forward, 0.02 rad per frame at 25 fps (0.5 rad/s): with gaps in the
-    # timestamps the trunk must move by the time that really passed.
+    # A model (of a 25 fps rate) that always answers 1 m/s forward, 0.02 rad per frame (0.5 rad/s): with
+    # gaps in the timestamps the trunk must move by the time that really passed.
     tracker = L.make_tracker(
-        session["template"], session["T_waist_camera"], fps=25.0, model=_constant_model([1.0, 0.0, 0.02])
+        session["template"],
+        session["T_waist_camera"],
+        fps=25.0,
+        model=_constant_model([1.0, 0.0, 0.02]),
+        model_fps=25.0,
     )
     times = np.cumsum(np.r_[0.0, np.full(29, 0.04), [0.4], np.full(19, 0.04), [1.0], np.full(9, 0.04)])
     T = len(times)
@@ -194,6 +198,12 @@ def test_streaming_tracker_wrapper_and_errors(session, tracker):
         L.make_tracker(np.zeros((3, 3)), np.eye(4), fps=25.0, model=_constant_model([0, 0, 0]))
     with pytest.raises(ValueError, match="fps"):
         L.make_tracker(session["template"], np.eye(4), fps=0.0, model=_constant_model([0, 0, 0]))
+    bad_template = np.array(session["template"], copy=True)
+    bad_template[1, 2, 0] = np.nan
+    with pytest.raises(ValueError, match="template holds a value that is not finite"):
+        L.make_tracker(bad_template, np.eye(4), fps=25.0, model=_constant_model([0, 0, 0]))
+    with pytest.raises(ValueError, match="T_waist_camera must be a rigid transform"):
+        L.make_tracker(session["template"], 2 * np.eye(4), fps=25.0, model=_constant_model([0, 0, 0]))
     times = session["timestamps"][:10].copy()
     times[5] = times[2]
     with pytest.raises(ValueError, match="backwards at frame 5"):
@@ -218,45 +228,61 @@ _COMPILE_COUNT = """
 import jax, numpy as np
 import llt_jax as L
 from training.data.simulated import simulate_session
+print("CACHE", L.enable_compilation_cache())  # $LLT_JAX_CACHE_DIR, set by the test
 compiles = []
 jax.monitoring.register_event_duration_secs_listener(
     lambda e, d, **k: compiles.append(e) if "backend_compile" in e else None
 )
 s = simulate_session(21, 0.02)
-tracker = L.make_tracker(s["template"], s["T_waist_camera"], fps=25.0)
-state = L.init_state(tracker)
 counts = []
-for i in range(4):
+# the ways a user calls it: make_tracker twice (the shipped model each time), time as a NumPy float32, a
+# Python float, a NumPy float64 and an int, markers as float64 and as float32
+for k, t in enumerate([np.float32(0.0), 0.04, np.float64(0.08), 1]):
+    if k % 2 == 0:
+        tracker = L.make_tracker(s["template"], s["T_waist_camera"], fps=25.0)
+        state = L.init_state(tracker)
     n = len(compiles)
-    state, out = L.tracker_step(
-        tracker, state, s["markers"][i], s["marker_visible"][i], s["floor_normal_camera"][i], np.float32(0.04 * i)
-    )
+    markers = s["markers"][k].astype(np.float64 if k % 2 else np.float32)
+    state, out = L.tracker_step(tracker, state, markers, s["marker_visible"][k], s["floor_normal_camera"][k], t)
+    jax.block_until_ready(out)
+    counts.append(len(compiles) - n)
+# the live helper: its own (constant-folded) program, compiled once per tracker, not once per stream
+for stream in (L.StreamingTracker(tracker), L.StreamingTracker(tracker)):
+    n = len(compiles)
+    for k in range(2):
+        jax.block_until_ready(stream.push_markers(s["markers"][k], s["marker_visible"][k], s["floor_normal_camera"][k], 0.04 * k))
     counts.append(len(compiles) - n)
 print("COMPILES", counts)
 """
 
 
-def test_the_step_compiles_once_in_a_plain_process():
+def test_the_step_compiles_once_in_a_plain_process(tmp_path):
     # Outside this suite's settings (x64, two host devices) an uncommitted initial state made the second
-    # frame compile the step again (~10 s): init_state commits its arrays like the step's outputs.
+    # frame compile the step again (~10 s): init_state commits its arrays like the step's outputs. A second
+    # make_tracker (the model reloaded) and other time types once compiled it again too.
     import os
     import subprocess
     import sys
 
-    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_ENABLE_X64")}
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_ENABLE_X64", "LLT_JAX_CACHE")}
+    env["LLT_JAX_CACHE_DIR"] = str(tmp_path / "cache")
     done = subprocess.run(
         [sys.executable, "-c", _COMPILE_COUNT], capture_output=True, text=True, env=env, timeout=600
     )
     assert done.returncode == 0, done.stderr[-2000:]
-    assert "COMPILES [1, 0, 0, 0]" in done.stdout, done.stdout
+    assert "COMPILES [1, 0, 0, 0, 1, 0]" in done.stdout, done.stdout
+    # the library's compilation cache kept the step (it compiles in over a second) for the next process
+    assert f"CACHE {tmp_path / 'cache'}" in done.stdout
+    assert any((tmp_path / "cache").iterdir())
 
 
-@pytest.mark.parametrize("fps", [15.0, 60.0])
-def test_data_at_half_or_twice_the_model_rate_is_resampled_the_same_in_step_and_batch(fps):
+@pytest.mark.parametrize("fps", [15.0, 25.0, 50.0, 60.0])
+def test_data_at_other_rates_is_resampled_the_same_in_step_and_batch(fps):
     from training.data.simulated import simulate_session
 
     assert L.resampling(15.0, 30.0) == (2, 1) and L.resampling(60.0, 30.0) == (1, 2)
-    assert L.resampling(30.5, 30.0) == (1, 1) and L.resampling(25.0, 30.0) == (1, 1)
+    assert L.resampling(30.5, 30.0) == (1, 1) and L.resampling(25.0, 30.0) == (6, 5)
+    assert L.resampling(50.0, 30.0) == (3, 5) and L.resampling(90.0, 30.0) == (1, 3)
     s = simulate_session(4, 0.1, fps=fps)
     tracker = L.make_tracker(s["template"], s["T_waist_camera"], fps=fps)
     assert float(tracker.model_fps) == 30.0 and (tracker.upsample, tracker.downsample) == L.resampling(

@@ -312,3 +312,112 @@ def test_runs_from_before_frame_differences_resume_with_them_off(tmp_path):
     _check_same_config(tmp_path, meta, LLTConfig(frame_differences=False), config)
     with pytest.raises(ValueError, match="frame_differences: checkpoint False vs now True"):
         _check_same_config(tmp_path, meta, dataclasses.replace(LLTConfig(), frame_differences=True), config)
+
+
+def test_damaged_latest_checkpoint_falls_back_to_the_step_before(frames, tmp_path):
+    full = train(frames[0], None, tmp_path / "full", TINY, CONFIG, progress=False)
+    said = []
+    train(frames[0], None, tmp_path / "ck", TINY, CONFIG, max_steps=6, progress=False, say=said.append)
+    assert "stops at the first of: 8 steps = 2 epochs x 4 steps of 8 windows; --max-steps 6" in said[0]
+    steps = sorted(int(p.name) for p in (tmp_path / "ck").iterdir() if p.name.isdigit())
+    assert steps == [4, 6]
+    for blob in (tmp_path / "ck" / "6" / "params").rglob("*"):
+        if blob.is_file() and blob.parent.name == "d":
+            data = bytearray(blob.read_bytes())
+            data[len(data) // 2] ^= 0xFF
+            blob.write_bytes(bytes(data))
+    said.clear()
+    result = train(
+        frames[0], None, tmp_path / "ck", TINY, CONFIG, resume=True, progress=False, say=said.append
+    )
+    assert any("ck/6 is damaged" in line and "resuming from the step before" in line for line in said), said
+    assert "training from step 4" in said[-1]
+    assert result["step"] == full["step"] == 8 and result["stopped"] == "finished"
+    for a, b in zip(_params(tmp_path / "full"), _params(tmp_path / "ck"), strict=True):
+        np.testing.assert_array_equal(a, b)  # steps 5-8 again, exactly as the uninterrupted run
+
+
+def test_resume_takes_the_settings_from_the_checkpoint(session_dir, tmp_path, capsys):
+    from training.app.cli import main
+
+    out = str(tmp_path / "run")
+    assert (
+        main(
+            [
+                "train",
+                "--no-progress",
+                *TINY_FLAGS,
+                "--data",
+                str(session_dir),
+                "--out",
+                out,
+                "--max-steps",
+                "2",
+            ]
+        )
+        == 0
+    )
+    printed = capsys.readouterr()
+    assert "stops at the first of:" in printed.err and "--max-steps 2" in printed.err
+    assert f"continue with: llt train --data {session_dir} --out {out} --resume" in printed.out
+    # no size or training flags repeated: the checkpoint's are used
+    assert main(["train", "--no-progress", "--data", str(session_dir), "--out", out, "--resume"]) == 0
+    printed = capsys.readouterr()
+    assert "resuming" in printed.err and "stopped: all 2 epochs done" in printed.out
+    _, _, config = load_model(out)
+    assert config == LLTConfig(
+        window=10, d_foot=8, foot_layers=1, fusion_layers=1, heads=2, mlp_hidden=8, odometry=True
+    )
+    # a flag that disagrees is refused, naming the setting and both values
+    assert (
+        main(["train", "--data", str(session_dir), "--out", out, "--resume", "--lr", "0.1", "--d-foot", "16"])
+        == 2
+    )
+    err = capsys.readouterr().err
+    assert "d_foot: checkpoint 8, given 16" in err and "learning_rate: checkpoint 0.002, given 0.1" in err
+
+
+def test_quick_preset_trains_the_small_model_with_a_time_budget(session_dir, tmp_path, capsys):
+    from training.app.cli import main
+    from training.learn.train import MODEL_PRESETS
+
+    out = tmp_path / "quick"
+    assert (
+        main(
+            [
+                "train",
+                "--no-progress",
+                "--preset",
+                "quick",
+                "--data",
+                str(session_dir),
+                "--out",
+                str(out),
+                "--max-steps",
+                "1",
+            ]
+        )
+        == 0
+    )
+    err = capsys.readouterr().err
+    assert "--minutes 2" in err
+    assert load_model(out)[2] == MODEL_PRESETS["quick"]
+
+
+def test_ctrl_c_saves_a_checkpoint_and_prints_the_resume_command(session_dir, tmp_path):
+    flags = [*TINY_FLAGS, "--epochs", "3", "--eval-every", "1000", "--data", str(session_dir)]
+    run = _llt([*flags, "--out", str(tmp_path / "run")])
+    lines = []
+    while not lines or "stops at the first of" not in lines[-1]:  # the loop is about to start
+        line = run.stdout.readline()
+        assert line, "".join(lines)
+        lines.append(line)
+    time.sleep(3.0)  # compiled and training: no checkpoint yet (validation every 1000 steps)
+    run.send_signal(signal.SIGINT)
+    assert run.wait(timeout=120) == 130
+    output = "".join(lines) + run.stdout.read()
+    assert "stopped: interrupted (Ctrl-C); a checkpoint was saved" in output, output
+    command = next(line for line in output.splitlines() if line.startswith("continue with: "))
+    assert command.endswith(f"--out {tmp_path / 'run'} --resume")
+    steps = [int(p.name) for p in (tmp_path / "run").iterdir() if p.name.isdigit()]
+    assert len(steps) == 1 and steps[0] > 0  # saved at the step it stopped, not at a validation pass

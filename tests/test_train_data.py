@@ -175,3 +175,20 @@ def test_drift_loss_counts_integrated_error_and_has_exact_gradient():
     eps = 1e-6
     fd = (f(pred + eps * direction) - f(pred - eps * direction)) / (2 * eps)
     np.testing.assert_allclose(float(jnp.sum(g * direction)), float(fd), rtol=1e-5)
+
+
+def test_split_keeps_every_copy_of_a_clip_on_one_side():
+    from training.data.windows import clip_of, split_by_session
+
+    assert clip_of("d/walk_003_mirrored_aug2.npz") == clip_of("d/walk_003.npz") == "d/walk_003"
+    assert clip_of("d/walk_003_aug1.npz") == "d/walk_003" and clip_of("e/walk_003.npz") != "d/walk_003"
+    names = [
+        f"real/clip{c:02d}{m}{a}.npz" for c in range(20) for m in ("", "_mirrored") for a in ("", "_aug1")
+    ] + [f"sim/session_{k:03d}.npz" for k in range(20)]
+    train_idx, val_idx = split_by_session(names, 0.15, seed=3)
+    assert sorted(train_idx + val_idx) == list(range(len(names))) and not set(train_idx) & set(val_idx)
+    assert abs(len(val_idx) - 0.15 * len(names)) <= 4
+    val_clips = {clip_of(names[i]) for i in val_idx}
+    assert not val_clips & {clip_of(names[i]) for i in train_idx}
+    assert any(c.startswith("real/") for c in val_clips)
+    assert split_by_session(names, 0.15, seed=3) == (train_idx, val_idx)  # deterministic

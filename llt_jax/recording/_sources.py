@@ -111,6 +111,10 @@ class NpzSource(_InMemory):
         self.path = pathlib.Path(path)
         if not self.path.is_file():
             raise FileNotFoundError(f"{self.path}: recording not found")
+        import zipfile
+
+        if not zipfile.is_zipfile(self.path):
+            raise ValueError(f"{self.path}: not a .npz recording (not a zip archive)")
         try:
             z = np.load(self.path, allow_pickle=False)
         except (ValueError, OSError) as err:
@@ -118,7 +122,10 @@ class NpzSource(_InMemory):
         with z:
             for key in ("colour", "depth", "timestamps", "intrinsics"):
                 if key not in z.files:
-                    raise ValueError(f"{self.path}: key '{key}' missing (has {sorted(z.files)})")
+                    raise ValueError(
+                        f"{self.path}: read as an RGB-D recording (colour, depth, timestamps, intrinsics), "
+                        f"but key '{key}' is missing (it has {sorted(z.files)})"
+                    )
             self.colour, self.depth = z["colour"], z["depth"]
             self.timestamps = np.asarray(z["timestamps"], np.float64).reshape(-1)
             self.intrinsics = check_intrinsics(z["intrinsics"], f"{self.path}: key 'intrinsics'")

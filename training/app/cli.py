@@ -44,26 +44,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def enable_compilation_cache() -> None:
-    """Keep XLA's compiled programs on disk (the tracker's step takes ~10 s to compile on 2 cores), in
-    `$LLT_JAX_CACHE_DIR` or ~/.cache/llt-jax/xla; `LLT_JAX_CACHE=0` turns it off."""
-    import os
-
-    if os.environ.get("LLT_JAX_CACHE", "1") == "0":
-        return
-    import jax
-
-    default = os.path.join(os.path.expanduser("~"), ".cache", "llt-jax", "xla")
-    jax.config.update("jax_compilation_cache_dir", os.environ.get("LLT_JAX_CACHE_DIR", default))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not hasattr(args, "func"):
         parser.print_help()
         return 0
+    from llt_jax import enable_compilation_cache
+
     enable_compilation_cache()
     try:
         return int(args.func(args) or 0)

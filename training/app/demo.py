@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from kinematics._atomic import atomic_path, atomic_write
 from training.app import track as track_mod
 
 
@@ -218,9 +219,8 @@ def _keyframes(video: pathlib.Path, path: pathlib.Path, segment: np.ndarray) -> 
             rows.append(cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA))
     cap.release()
     if rows:
-        tmp = path.with_name(f".{path.stem}.tmp.png")
-        cv2.imwrite(str(tmp), np.concatenate(rows, 0))
-        tmp.replace(path)
+        with atomic_path(path) as tmp:
+            cv2.imwrite(str(tmp), np.concatenate(rows, 0))
     return path
 
 
@@ -303,12 +303,10 @@ def _write_report(out_dir: pathlib.Path, figures: dict[str, Any], files: dict[st
         "",
     ]
     md = "\n".join(lines)
-    tmp = out_dir / ".report.md.tmp"
-    tmp.write_text(md)
-    tmp.replace(out_dir / "report.md")
-    tmp = out_dir / ".report.html.tmp"
-    tmp.write_text(_markdown_to_html(md))
-    tmp.replace(out_dir / "report.html")
+    with atomic_write(out_dir / "report.md") as f:
+        f.write(md)
+    with atomic_write(out_dir / "report.html") as f:
+        f.write(_markdown_to_html(md))
 
 
 def _markdown_to_html(md: str) -> str:

@@ -30,10 +30,17 @@ MAX_DATAGRAM = 65000
 
 def parse_stream_url(url: str) -> tuple[str, int]:
     """`udp://HOST:PORT` -> (host, port); a clear ValueError for anything else."""
+    expected = (
+        f"--stream: expected udp://HOST:PORT with PORT in 1-65535 (e.g. udp://127.0.0.1:9870), got {url!r}"
+    )
     parsed = urllib.parse.urlparse(url)
-    if parsed.scheme != "udp" or not parsed.hostname or parsed.port is None:
-        raise ValueError(f"--stream: expected udp://HOST:PORT (e.g. udp://127.0.0.1:9870), got {url!r}")
-    return parsed.hostname, int(parsed.port)
+    try:
+        port = parsed.port  # urllib raises for a port that is no number or out of range
+    except ValueError:
+        raise ValueError(expected) from None
+    if parsed.scheme != "udp" or not parsed.hostname or port is None or port == 0:
+        raise ValueError(expected)
+    return parsed.hostname, int(port)
 
 
 def _quaternion_wxyz(R: np.ndarray) -> list[float]:

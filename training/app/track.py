@@ -19,6 +19,7 @@ import numpy as np
 
 import kinematics as kin
 import llt_jax as L
+from kinematics._atomic import atomic_write
 from training.data.session import json_safe
 
 
@@ -74,9 +75,14 @@ MODEL_FPS = 30.0
 
 def mount_unknown(session: Mapping[str, np.ndarray]) -> bool:
     """Whether the session's `T_waist_camera` is a guess: sessions that `llt markers` made from a real
-    recording (no ground truth) do not know their mount; simulated and rendered ones do."""
+    recording (no ground truth) do not know their mount, unless a profile gave it (`--profile`); simulated
+    and rendered ones do."""
     source = json.loads(str(session.get("source", "{}")) or "{}")
-    return source.get("generator") == "llt markers" and not source.get("ground_truth", False)
+    return (
+        source.get("generator") == "llt markers"
+        and not source.get("ground_truth", False)
+        and "profile" not in source
+    )
 
 
 def set_mount(session: dict[str, np.ndarray], mount: str | None) -> str | None:
@@ -91,15 +97,16 @@ def set_mount(session: dict[str, np.ndarray], mount: str | None) -> str | None:
 
 
 def rate_warning(session: Mapping[str, np.ndarray], name: str, model_fps: float = MODEL_FPS) -> str | None:
-    """A warning where the session's rate is neither the model's (within 5 %) nor an integer fraction or
-    multiple of it (which the tracker resamples, `llt_jax.resampling`), else None."""
+    """A warning where the session's rate is under three quarters of the model's, else None. The tracker
+    resamples any rate to the model's (`llt_jax.resampling`), but below that many of the window's slots
+    are interpolated between frames the model never saw apart, and the errors grow (docs/training.md)."""
     fps = float(session["fps"])
-    if abs(fps / model_fps - 1.0) <= 0.05 or L.resampling(fps, model_fps) != (1, 1):
+    if fps >= 0.75 * model_fps:
         return None
     return (
-        f"warning: {name} runs at {fps:g} fps; the shipped model was trained at {model_fps:g} fps (its "
-        "50-frame window, per-frame turn and frame-to-frame foot differences assume that rate), and "
-        f"{fps:g} fps is not an integer fraction or multiple of it that the tracker could resample"
+        f"warning: {name} runs at {fps:g} fps; the shipped model was trained at {model_fps:g} fps, and the "
+        f"tracker fills its window at that rate with slots interpolated between your frames; expect larger "
+        f"errors than at {model_fps:g} fps (docs/training.md, 'Other camera rates')"
     )
 
 
@@ -153,16 +160,13 @@ def evaluation(session: Mapping[str, np.ndarray], result: Mapping[str, np.ndarra
 
 
 def _atomic_savez(path: pathlib.Path, arrays: Mapping[str, Any]) -> None:
-    tmp = path.with_name(f".{path.stem}.tmp.npz")
-    with open(tmp, "wb") as f:
+    with atomic_write(path, "wb") as f:
         np.savez_compressed(f, **arrays)
-    os.replace(tmp, path)
 
 
 def write_json(path: pathlib.Path, value: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(json_safe(value), indent=1, allow_nan=False) + "\n")
-    os.replace(tmp, path)
+    with atomic_write(path) as f:
+        f.write(json.dumps(json_safe(value), indent=1, allow_nan=False) + "\n")
 
 
 def write_track(

@@ -42,13 +42,13 @@ from __future__ import annotations
 import json
 import os
 import pathlib
-import tempfile
 import zipfile
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
+from kinematics._atomic import atomic_write
 from llt_jax._camera import CameraRig
 from llt_jax._metrics import SEGMENT_NAMES
 from training.sim.observe import ObservationNoise, PosesLike, observe
@@ -137,7 +137,17 @@ def validate_session(arrays: Mapping[str, Any], name: str = "<session>") -> None
             json.loads(str(arrays[key]))
         except json.JSONDecodeError as err:
             raise ValueError(f"{name}: key '{key}' is not valid JSON ({err})") from None
-    for key in ("markers", "floor_normal_camera", "T_world_waist", "T_world_foot", "labels"):
+    for key in (
+        "markers",
+        "floor_normal_camera",
+        "T_world_waist",
+        "T_world_foot",
+        "labels",
+        "template",
+        "T_waist_camera",
+        "intrinsics",
+        "depth_range",
+    ):
         if not np.all(np.isfinite(np.asarray(arrays[key]))):
             raise ValueError(f"{name}: key '{key}' contains NaN or infinite values")
 
@@ -150,21 +160,12 @@ def save_session(path: str | os.PathLike, arrays: Mapping[str, Any]) -> pathlib.
     """
     path = pathlib.Path(path)
     validate_session(arrays, name=str(path))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh, zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-            for key in sorted(arrays):
-                info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-                info.compress_type = zipfile.ZIP_DEFLATED
-                with zf.open(info, "w", force_zip64=True) as member:
-                    np.lib.format.write_array(member, np.asarray(arrays[key]), allow_pickle=False)
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; sessions are ordinary data files
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_write(path, "wb") as fh, zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for key in sorted(arrays):
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            with zf.open(info, "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asarray(arrays[key]), allow_pickle=False)
     return path
 
 
@@ -173,6 +174,8 @@ def load_session(path: str | os.PathLike) -> dict[str, np.ndarray]:
     path = pathlib.Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such session file")
+    if not zipfile.is_zipfile(path):
+        raise ValueError(f"{path}: not a .npz session file (not a zip archive)")
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {key: data[key] for key in data.files}

@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import pathlib
+import re
 from collections.abc import Sequence
 from typing import Any
 
@@ -178,11 +179,34 @@ def load_sessions(
     return sessions, names, errors
 
 
+def clip_of(name: str) -> str:
+    """The clip a session was made from: its name without the augmentation suffixes of `llt import-bvh`
+    (`_mirrored`, `_aug<i>`), so that every copy of a clip lands on one side of a split."""
+    path = pathlib.PurePath(name)
+    stem = re.sub(r"(_mirrored)?(_aug\d+)?$", "", path.stem)
+    return str(path.with_name(stem))
+
+
 def split_by_session(names: Sequence[str], val_fraction: float, seed: int) -> tuple[list[int], list[int]]:
-    """Indices of training and validation sessions: whole sessions, never windows of one session on both sides."""
+    """Indices of training and validation sessions: whole sessions, never windows of one session on both
+    sides, and whole clips (`clip_of`): a clip's mirror image and augmented copies go where the clip goes.
+    About `val_fraction` of the sessions validate (at least one clip, never all)."""
     n = len(names)
     if n < 2 or val_fraction <= 0:
         return list(range(n)), []
-    order = np.random.default_rng(seed).permutation(n)
-    n_val = min(n - 1, max(1, round(val_fraction * n)))
-    return sorted(order[n_val:].tolist()), sorted(order[:n_val].tolist())
+    clips: dict[str, list[int]] = {}
+    for i, name in enumerate(names):
+        clips.setdefault(clip_of(name), []).append(i)
+    groups = list(clips.values())
+    if len(groups) < 2:
+        return list(range(n)), []
+    target = min(n - 1, max(1, round(val_fraction * n)))
+    val: list[int] = []
+    for g in np.random.default_rng(seed).permutation(len(groups)):
+        if val and len(val) + len(groups[g]) > target:
+            continue
+        val += groups[g]
+        if len(val) >= target:
+            break
+    val_set = set(val)
+    return [i for i in range(n) if i not in val_set], sorted(val)

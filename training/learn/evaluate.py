@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from kinematics._atomic import atomic_path
 from llt_jax._metrics import (
     CLASSES,
     MIN_ANGULAR_RADPS,
@@ -211,9 +212,6 @@ def _hist(ax, rel: np.ndarray, band: tuple[float, float], title: str) -> None:
 
 
 def _save(fig, path: pathlib.Path) -> pathlib.Path:
-    import os
-
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=90)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90)
     return path

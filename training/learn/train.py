@@ -31,7 +31,8 @@ import optax
 from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from llt_jax._model import LLTConfig, abstract_params, count_params, init_model, make_apply
+from kinematics._atomic import atomic_path
+from llt_jax._model import LLTConfig, apply_for, count_params, init_model
 from llt_jax.checkpoint import (
     CHECKPOINT_FORMAT,
     read_checkpoint_meta,
@@ -85,6 +86,20 @@ PRESETS = {
     "default": TrainConfig(),
     # Paper §3.2.3: Adam, lr 1e-2, batch 32, up to 30 epochs with early stopping.
     "paper": TrainConfig(batch_size=32, learning_rate=1e-2, schedule="constant", warmup_steps=0, patience=5),
+    # A small model in about two minutes on 2 CPU cores (docs/training.md, "--preset quick"): fewer,
+    # sparser windows, a short warm-up and frequent validation.
+    "quick": TrainConfig(
+        batch_size=32, learning_rate=3e-3, warmup_steps=50, epochs=3, stride=10, eval_every=100
+    ),
+}
+
+MODEL_PRESETS = {
+    # The model a preset trains where it differs from `LLTConfig()`; size flags override it.
+    # The shipped model's (session 5: the odometry inputs won on validation, REPRODUCE.md).
+    "default": LLTConfig(odometry=True),
+    "quick": LLTConfig(
+        d_foot=32, foot_layers=1, fusion_layers=1, heads=4, ffn_factor=2, mlp_hidden=64, odometry=True
+    ),
 }
 
 
@@ -136,11 +151,29 @@ def _check_same_config(directory: pathlib.Path, meta: dict, model_config: LLTCon
             )
 
 
-@functools.lru_cache(maxsize=16)
-def _apply_for(model_config: LLTConfig):
-    """One apply function per model config, so that jitted steps are reused across `train` calls."""
-    graphdef, _ = abstract_params(model_config)
-    return make_apply(graphdef)
+def _restore_intact(mngr, out_dir, abstract, model_config, config, say):
+    """(step, meta, restored items) of the newest checkpoint step that reads back intact; damaged newer
+    steps are skipped with a line to `say`. A config mismatch is an error, not damage."""
+    steps = sorted(mngr.all_steps(), reverse=True)
+    problems = []
+    for step in steps:
+        try:
+            step, meta = read_checkpoint_meta(out_dir, step)
+        except ValueError as err:
+            problems.append(str(err))
+        else:
+            _check_same_config(out_dir, meta, model_config, config)
+            try:
+                restored = restore_items(out_dir, step, abstract, meta)
+            except ValueError as err:
+                problems.append(str(err))
+            else:
+                for damaged in steps[: steps.index(step)]:  # the run writes these steps again
+                    mngr.delete(damaged)
+                return step, meta, restored
+        if say is not None and step != steps[-1]:
+            say(f"{problems[-1]}; resuming from the step before instead")
+    raise ValueError(f"no intact checkpoint to resume from in {out_dir}: " + "; ".join(problems))
 
 
 def evaluate_windows(
@@ -193,7 +226,7 @@ def _augmented_features(augment_config: AugmentConfig, key: jax.Array, batch):
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
 def _eval_step(model_config: LLTConfig, turn_weight: float, params, feats, vis, labels, valid, dt):
-    pred = _apply_for(model_config)(params, feats, vis)
+    pred = apply_for(model_config)(params, feats, vis)
     terms = llt_loss(pred, labels, valid, dt, model_config.label_scale, turn_weight)
     valid = valid.astype(pred.dtype)
     speed_err = jnp.abs(jnp.linalg.norm(pred[..., :2], axis=-1) - jnp.linalg.norm(labels[..., :2], axis=-1))
@@ -215,7 +248,7 @@ def _train_step(
     dt,
 ):
     """One optimiser step on a (sharded) batch of windows: loss, gradient, Adam update."""
-    apply_fn = _apply_for(model_config)
+    apply_fn = apply_for(model_config)
 
     def loss_fn(params):
         pred = apply_fn(params, feats, vis)
@@ -242,14 +275,69 @@ def train(
     progress: bool = True,
     log: Callable[[dict], None] | None = None,
     devices: Any = None,
+    say: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
-    """Train (or resume) and keep checkpoints in `out_dir`; returns the last logged record.
+    """Train (or resume) and keep checkpoints in `out_dir`; returns the last logged record with
+    `stopped` (why the run ended: "finished", "max steps", "time budget", "early stopping" or
+    "interrupted") and `total_steps`.
 
     `minutes` stops the run (after a checkpoint) when the wall-clock budget is spent; `max_steps` stops it
-    after that many steps in total (both leave a resumable checkpoint). `log` receives every evaluation
-    record (the command writes them to a JSON-lines file). `devices` (default: all of them) are the
-    devices the batch is sharded over.
+    after that many steps in total (both leave a resumable checkpoint). Ctrl-C (SIGINT, in the main
+    thread) stops it after the current step with a checkpoint; a second Ctrl-C stops at once. `log`
+    receives every evaluation record (the command writes them to a JSON-lines file). `devices` (default:
+    all of them) are the devices the batch is sharded over. `say` gets one line on what bounds the run
+    and one per damaged checkpoint skipped on resume.
     """
+    import signal
+    import threading
+
+    interrupted = threading.Event()
+    previous_handler = None
+    if threading.current_thread() is threading.main_thread():
+
+        def on_sigint(signum, frame):
+            if interrupted.is_set():  # a second Ctrl-C: stop now, without a checkpoint
+                raise KeyboardInterrupt
+            interrupted.set()
+
+        previous_handler = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        return _train(
+            train_frames,
+            val_frames,
+            out_dir,
+            model_config,
+            config,
+            resume=resume,
+            minutes=minutes,
+            max_steps=max_steps,
+            progress=progress,
+            log=log,
+            devices=devices,
+            say=say,
+            interrupted=interrupted,
+        )
+    finally:
+        if previous_handler is not None:
+            signal.signal(signal.SIGINT, previous_handler)
+
+
+def _train(
+    train_frames: Frames,
+    val_frames: Frames | None,
+    out_dir: str | os.PathLike,
+    model_config: LLTConfig | None,
+    config: TrainConfig | None,
+    *,
+    resume: bool,
+    minutes: float | None,
+    max_steps: int | None,
+    progress: bool,
+    log: Callable[[dict], None] | None,
+    devices: Any,
+    say: Callable[[str], None] | None,
+    interrupted: Any,
+) -> dict[str, Any]:
     import orbax.checkpoint as ocp
     from tqdm.auto import tqdm
 
@@ -309,13 +397,11 @@ def train(
             raise ValueError(
                 f"{out_dir} already holds a checkpoint (step {mngr.latest_step()}); pass --resume or another --out"
             )
-        step, meta = read_checkpoint_meta(out_dir)
-        _check_same_config(out_dir, meta, model_config, config)
         abstract = jax.tree_util.tree_map(
             lambda x: jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype, sharding=replicated),
             {"params": params, "opt_state": opt_state},
         )
-        restored = restore_items(out_dir, step, abstract, meta)
+        step, meta, restored = _restore_intact(mngr, out_dir, abstract, model_config, config, say)
         params, opt_state = restored["params"], restored["opt_state"]
         best, bad_evals, record = (
             meta["trainer"]["best"],
@@ -362,6 +448,16 @@ def train(
 
     # --- loop ------------------------------------------------------------------------------------------------
     end = total_steps if max_steps is None else min(total_steps, max_steps)
+    if say is not None and is_main:
+        bounds = [
+            f"{total_steps} steps = {config.epochs} epochs x {steps_per_epoch} steps of {config.batch_size} windows"
+        ]
+        if max_steps is not None and max_steps < total_steps:
+            bounds.append(f"--max-steps {max_steps}")
+        if minutes is not None:
+            bounds.append(f"--minutes {minutes:g}")
+        start = f"from step {step}" if step else "from scratch"
+        say(f"training {start}; stops at the first of: {'; '.join(bounds)}")
     bar = tqdm(
         total=total_steps,
         initial=step,
@@ -370,7 +466,7 @@ def train(
         unit="step",
         dynamic_ncols=True,
     )
-    stopped = "finished"
+    stopped = "finished" if end == total_steps else "max steps"
     base_key = jax.random.key(config.seed)
     losses, t_window, n_window = [], time.monotonic(), 0
     while step < end:
@@ -392,7 +488,7 @@ def train(
         n_window += config.batch_size
         bar.update(1)
         out_of_time = minutes is not None and time.monotonic() - t_start > 60.0 * minutes
-        if step % config.eval_every == 0 or step == end or out_of_time:
+        if step % config.eval_every == 0 or step == end or out_of_time or interrupted.is_set():
             train_terms = jax.tree_util.tree_map(lambda *x: float(np.mean(host(jnp.stack(x)))), *losses)
             rate = n_window / max(time.monotonic() - t_window, 1e-9)
             val = (
@@ -434,6 +530,9 @@ def train(
             if out_of_time:
                 stopped = "time budget"
                 break
+        if interrupted.is_set():
+            stopped = "interrupted"
+            break
     bar.close()
     if mngr.latest_step() != step:
         save(state, step)
@@ -478,6 +577,5 @@ def plot_learning_curves(log_path: str | os.PathLike, png_path: str | os.PathLik
     ax2.legend()
     fig.tight_layout()
     png_path = pathlib.Path(png_path)
-    tmp = png_path.with_name(png_path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=100)
-    os.replace(tmp, png_path)
+    with atomic_path(png_path) as tmp:
+        fig.savefig(tmp, dpi=100)

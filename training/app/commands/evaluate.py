@@ -45,8 +45,8 @@ def run(args: argparse.Namespace) -> int:
     import os
     import pathlib
     import sys
-    import tempfile
 
+    from kinematics._atomic import atomic_write
     from llt_jax import load_model
     from training.data.session import json_safe
     from training.data.windows import load_sessions
@@ -74,11 +74,8 @@ def run(args: argparse.Namespace) -> int:
     )
     report["data"] = list(args.data)
     out = pathlib.Path(args.json)
-    out.parent.mkdir(parents=True, exist_ok=True)
-
-    with tempfile.NamedTemporaryFile("w", dir=out.parent, suffix=".tmp", delete=False) as f:
+    with atomic_write(out) as f:
         json.dump(json_safe(report), f, indent=1, allow_nan=False)
-    os.replace(f.name, out)
     if args.plots:
         for p in plot_report(sessions, preds, names, args.plots):
             print(f"plot: {p}")

@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import pathlib
-import tempfile
 
 
 def register(subparsers) -> argparse.ArgumentParser:
@@ -31,7 +29,12 @@ def register(subparsers) -> argparse.ArgumentParser:
         "inputs", nargs="+", metavar="FILES_OR_DIRS", help="BVH files, or folders searched for *.bvh"
     )
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder for the session files")
-    parser.add_argument("--fps", type=float, default=30.0, help="session frame rate (default: 30, a RealSense camera's default)")
+    parser.add_argument(
+        "--fps",
+        type=float,
+        default=30.0,
+        help="session frame rate (default: 30, a RealSense camera's default)",
+    )
     parser.add_argument(
         "--seed", type=int, default=0, help="seed of the camera rig, markers and noise (default: 0)"
     )
@@ -69,6 +72,17 @@ def register(subparsers) -> argparse.ArgumentParser:
         action="store_true",
         help="also write each clip's left-right mirror image (<name>_mirrored.npz; labels exact): training data",
     )
+    parser.add_argument(
+        "--augment",
+        type=int,
+        default=0,
+        metavar="N",
+        help=(
+            "also write N time-warped and body-scaled copies of each clip (and of each mirror image): "
+            "played 0.85-1.15x as fast within real cadences, bodies 0.9-1.1x the size; labels exact "
+            "(<name>_aug<i>.npz; training data, see training/data/warp.py)"
+        ),
+    )
     parser.add_argument("--workers", type=int, default=1, help="processes to import with (default: 1)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
@@ -105,11 +119,14 @@ def parse_joint_map(text: str | None) -> dict[str, str] | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from kinematics._atomic import atomic_write
     from training.data.bvh.batch import collect_bvh_files, import_files
     from training.data.split import split_of
 
     if not args.fps > 0:
         raise ValueError(f"--fps must be positive, got {args.fps}")
+    if args.augment < 0:
+        raise ValueError(f"--augment must be 0 or more copies per clip, got {args.augment}")
     joints = parse_joint_map(args.joints)
     files = collect_bvh_files(args.inputs)
     if args.split != "all":
@@ -135,13 +152,12 @@ def run(args: argparse.Namespace) -> int:
         workers=max(1, args.workers),
         progress=not args.no_progress,
         mirror=args.mirror,
+        augment=args.augment,
     )
     summary = report.summary()
     out = pathlib.Path(args.out)
-    fd, tmp = tempfile.mkstemp(prefix=".import_summary.", suffix=".tmp", dir=out)
-    with os.fdopen(fd, "w") as f:
+    with atomic_write(out / "import_summary.json") as f:
         json.dump(summary, f, indent=2)
-    os.replace(tmp, out / "import_summary.json")
     print(report.format())
     print(f"sessions and import_summary.json in {out}")
     return 0 if report.imported else 1

@@ -38,8 +38,27 @@ def register(subparsers) -> argparse.ArgumentParser:
         default=None,
         help="take the marker template from this session instead of the standing calibration",
     )
+    add_profile_arguments(parser)
     parser.set_defaults(func=run)
     return parser
+
+
+def add_profile_arguments(parser) -> None:
+    """`--profile` and `--height` (shared with `llt track`)."""
+    parser.add_argument(
+        "--profile",
+        metavar="FILE.json",
+        default=None,
+        help="the wearer's profile (marker template, camera mount, leg lengths): read where it exists (no "
+        "standing calibration then), else written after the calibration for the next runs",
+    )
+    parser.add_argument(
+        "--height",
+        type=float,
+        default=None,
+        metavar="M",
+        help="with --profile, when it is made: the wearer's height in metres, for the leg lengths",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -90,6 +109,8 @@ def session_from_recording(args: argparse.Namespace):
     ground_truth, template): `tracked` is the `vision.TrackedRecording` of every frame, `keep` the frames
     the session holds."""
     import dataclasses
+    import json
+    import pathlib
     import sys
 
     from tqdm import tqdm
@@ -105,7 +126,21 @@ def session_from_recording(args: argparse.Namespace):
         for c in colours:
             print(f"  {c.name}: hue {c.hue:.1f} +- {c.hue_tol:.1f}, s >= {c.s_min:.0f}, v >= {c.v_min:.0f}")
 
+    from training.app import profile as prof
+
     template = None
+    profile_path = getattr(args, "profile", None)
+    profile = None
+    if getattr(args, "height", None) is not None and not profile_path:
+        raise ValueError("--height sizes the legs of a new --profile: give --profile FILE.json too")
+    if profile_path and pathlib.Path(profile_path).exists():
+        if args.template_from:
+            raise ValueError(
+                f"--template-from and --profile {profile_path}: the profile holds the template already"
+            )
+        profile = prof.load_profile(profile_path)
+        template = profile.template
+        print(f"profile {profile_path}: template, mount {profile.mount} and leg lengths (no calibration)")
     if args.template_from:
         template = load_session(args.template_from)["template"]
 
@@ -123,4 +158,19 @@ def session_from_recording(args: argparse.Namespace):
         )
     except rs.StandingCalibrationError as err:
         raise ValueError(f"{err} (use --standing-seconds or --template-from)") from None
-    return result.session, result.tracked, result.keep, result.ground_truth, result.template
+    session = result.session
+    if profile_path and profile is None:
+        source = json.loads(str(session["source"]))
+        profile = prof.make_profile(
+            result.template,
+            getattr(args, "mount", None),
+            getattr(args, "height", None),
+            {"kind": source["template"], "recording": str(args.recording)},
+        )
+        prof.save_profile(profile_path, profile)
+        print(
+            f"wrote profile {profile_path} ({source['template']}); the next runs with it skip the calibration"
+        )
+    if profile is not None and not json.loads(str(session["source"])).get("ground_truth", False):
+        prof.apply_profile(session, profile)
+    return session, result.tracked, result.keep, result.ground_truth, result.template

@@ -21,7 +21,9 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument("--out", required=True, help="output folder (created if missing)")
     parser.add_argument("--minutes", type=float, required=True, help="total minutes of motion")
     parser.add_argument("--seed", type=int, required=True, help="random seed")
-    parser.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30, a RealSense camera's default)")
+    parser.add_argument(
+        "--fps", type=float, default=30.0, help="frame rate (default 30, a RealSense camera's default)"
+    )
     parser.add_argument(
         "--sessions", type=int, default=None, help="number of sessions (default: one per 5 minutes)"
     )
@@ -82,12 +84,11 @@ def _plot(path, first: dict, summary: dict) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import json
-    import os
     import pathlib
-    import tempfile
 
     from tqdm import tqdm
 
+    from kinematics._atomic import atomic_write
     from training.data.session import SEGMENT_NAMES, save_session, session_stats
     from training.data.simulated import iter_sessions
 
@@ -128,11 +129,8 @@ def run(args: argparse.Namespace) -> int:
         "visibility": {foot: {k: v / max(frames, 1) for k, v in c.items()} for foot, c in counts.items()},
         "per_session": per_session,
     }
-    fd, tmp = tempfile.mkstemp(prefix=".summary.", suffix=".tmp", dir=out)
-    with os.fdopen(fd, "w") as fh:
+    with atomic_write(out / "summary.json") as fh:
         json.dump(summary, fh, indent=2)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, out / "summary.json")
 
     print(f"wrote {sessions} sessions, {summary['minutes']:.1f} min at {args.fps:g} fps, to {out}")
     print("minutes per segment: " + ", ".join(f"{k} {v:.2f}" for k, v in totals.items()))

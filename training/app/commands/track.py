@@ -62,17 +62,36 @@ def register(subparsers) -> argparse.ArgumentParser:
         "0 is landscape), e.g. 85,0.18,-90 (the default where the input does not know its mount: real "
         "recordings and their sessions)",
     )
+    from training.app.commands.markers import add_profile_arguments
+
+    add_profile_arguments(parser)
     parser.set_defaults(func=run)
     return parser
 
 
 def is_session_file(path: pathlib.Path) -> bool:
+    """Whether `path` is a session .npz (markers and template), not a recording. A .npz with session keys
+    but no markers or template is refused here, naming what it lacks, rather than read as a recording."""
+    import zipfile
+
     import numpy as np
 
     if path.suffix != ".npz" or not path.is_file():
         return False
+    if not zipfile.is_zipfile(path):
+        raise ValueError(f"{path}: not a .npz session or recording (not a zip archive)")
     with np.load(path, allow_pickle=False) as z:
-        return "markers" in z.files and "template" in z.files
+        files = set(z.files)
+    if {"markers", "template"} <= files:
+        return True
+    if "format_version" in files or "labels" in files:
+        missing = sorted({"markers", "template"} - files)
+        raise ValueError(
+            f"{path}: read as a session (it has 'format_version' or 'labels'), but key "
+            f"{' and '.join(repr(k) for k in missing)} is missing; a session file comes from llt simulate, "
+            "llt import-bvh or llt markers"
+        )
+    return False
 
 
 def run(args: argparse.Namespace) -> int:
@@ -111,6 +130,8 @@ def run(args: argparse.Namespace) -> int:
         )
         if given
     ]
+    if args.height is not None and not args.profile:
+        raise ValueError("--height sizes the legs of a new --profile: give --profile FILE.json too")
     if args.realtime and not args.stream:
         raise ValueError("--realtime paces the live stream: give --stream udp://HOST:PORT too")
     if is_session_file(path):
@@ -120,6 +141,20 @@ def run(args: argparse.Namespace) -> int:
             )
         session = load_session(path)
         print(f"{path}: session of {len(session['timestamps'])} frames at {float(session['fps']):g} fps")
+        if args.profile:
+            import json
+
+            from training.app import profile as prof
+
+            source = json.loads(str(session.get("source", "{}")) or "{}")
+            if source.get("generator") != "llt markers" or source.get("ground_truth", False):
+                raise ValueError(
+                    f"--profile {args.profile}: {path} knows its camera mount and body already (simulated, "
+                    "imported or given a profile by llt markers); profiles are for real recordings"
+                )
+            profile = prof.load_profile(args.profile)
+            prof.apply_profile(session, profile)
+            print(f"profile {args.profile}: mount {profile.mount} and leg lengths")
     else:
         from llt_jax.recording import open_recording
         from training.app.commands.markers import session_from_recording
@@ -129,6 +164,9 @@ def run(args: argparse.Namespace) -> int:
             standing_seconds=args.standing_seconds,
             calibrate_colours=args.calibrate_colours,
             template_from=args.template_from,
+            profile=args.profile,
+            height=args.height,
+            mount=args.mount,
         )
         session, tracked, keep, _, _ = session_from_recording(ns)
         unusable = len(tracked.problems)

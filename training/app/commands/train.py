@@ -15,8 +15,8 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "with `llt import-bvh`). Sessions are split into training and validation by session. OUT is an "
             "Orbax checkpoint folder (params, optimiser state, step, data position, configs, checksums); "
             "it also receives metrics.jsonl (one JSON line per validation pass), learning_curves.png and "
-            "command.txt. An interrupted run continues with --resume and gives the result of an "
-            "uninterrupted one."
+            "command.txt. An interrupted run (Ctrl-C saves a checkpoint first) continues with --resume, "
+            "which takes every setting from the checkpoint, and gives the result of an uninterrupted one."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -26,14 +26,20 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument("--out", required=True, metavar="CKPT", help="checkpoint folder")
     parser.add_argument(
         "--preset",
-        choices=("default", "paper"),
-        default="default",
-        help="'paper': Adam lr 1e-2, batch 32, 30 epochs, early stopping (paper §3.2.3)",
+        choices=("default", "paper", "quick"),
+        default=None,
+        help="'default' (when none is given): the shipped model's settings; 'paper': Adam lr 1e-2, batch 32, "
+        "30 epochs, early stopping (paper §3.2.3); 'quick': a small model in about 2 minutes on 2 CPU cores "
+        "(--minutes 2 unless given)",
     )
     parser.add_argument(
         "--minutes", type=float, default=None, help="wall-clock budget; stops after a checkpoint"
     )
-    parser.add_argument("--resume", action="store_true", help="continue the run in --out")
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out with the settings stored in its checkpoint (flags given must agree)",
+    )
     parser.add_argument("--drift-weight", type=float, default=None, help="μ of the integrated drift loss")
     parser.add_argument("--turn-weight", type=float, default=None, help="λ of the turn loss (paper: 1)")
     parser.add_argument("--epochs", type=int, default=None)
@@ -57,6 +63,14 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="also embed each foot's change since the previous frame (on by default, as in llt_jax.LLTConfig; "
         "--no-frame-differences turns it off)",
     )
+    model.add_argument(
+        "--odometry",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="also embed each foot's planted-foot odometry (the camera's planar motion implied if its toe or "
+        "heel stood still): on in the default and quick presets, as in the shipped model; --no-odometry "
+        "turns it off",
+    )
     dist = parser.add_argument_group(
         "multi-host (jax.distributed); data-parallel over local devices is automatic"
     )
@@ -68,6 +82,29 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return parser
 
 
+def check_arguments(args: argparse.Namespace) -> None:
+    """Refuse numbers no run can use, before anything loads (each with the flag named)."""
+    import math
+
+    positive = {
+        "--minutes": args.minutes,
+        "--lr": args.lr,
+        "--epochs": args.epochs,
+        "--batch-size": args.batch_size,
+        "--stride": args.stride,
+        "--eval-every": args.eval_every,
+        "--max-steps": args.max_steps,
+    }
+    for flag, value in positive.items():
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{flag} must be a positive number, got {value:g}")
+    for flag, value in (("--drift-weight", args.drift_weight), ("--turn-weight", args.turn_weight)):
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"{flag} must be zero or more, got {value:g}")
+    if not 0.0 <= args.val_fraction < 1.0:
+        raise ValueError(f"--val-fraction must be in [0, 1), got {args.val_fraction:g}")
+
+
 def run(args: argparse.Namespace) -> int:
     import dataclasses
     import json
@@ -77,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
 
     import jax
 
+    check_arguments(args)
     if args.coordinator is not None:
         if args.num_processes is None or args.process_id is None:
             raise ValueError("--coordinator needs --num-processes and --process-id")
@@ -84,9 +122,8 @@ def run(args: argparse.Namespace) -> int:
 
     from llt_jax import LLTConfig
     from training.data.windows import AugmentConfig, frames_from_sessions, load_sessions, split_by_session
-    from training.learn.train import PRESETS, plot_learning_curves, train
+    from training.learn.train import MODEL_PRESETS, PRESETS, plot_learning_curves, train
 
-    config = PRESETS[args.preset]
     overrides = {
         "drift_weight": args.drift_weight,
         "turn_weight": args.turn_weight,
@@ -97,22 +134,47 @@ def run(args: argparse.Namespace) -> int:
         "eval_every": args.eval_every,
         "seed": args.seed,
     }
-    config = dataclasses.replace(config, **{k: v for k, v in overrides.items() if v is not None})
+    overrides = {k: v for k, v in overrides.items() if v is not None}
     if args.no_augment:
-        config = dataclasses.replace(config, augment=AugmentConfig(0.0, 0.0, 0.0, 1))
-    sizes = {
-        k: getattr(args, k)
-        for k in (
-            "window",
-            "d_foot",
-            "foot_layers",
-            "fusion_layers",
-            "heads",
-            "mlp_hidden",
-            "frame_differences",
-        )
-    }
-    model_config = LLTConfig(**{k: v for k, v in sizes.items() if v is not None})
+        overrides["augment"] = AugmentConfig(0.0, 0.0, 0.0, 1)
+    size_keys = (
+        "window",
+        "d_foot",
+        "foot_layers",
+        "fusion_layers",
+        "heads",
+        "mlp_hidden",
+        "frame_differences",
+        "odometry",
+    )
+    sizes = {k: getattr(args, k) for k in size_keys if getattr(args, k) is not None}
+    stored = stored_run(args.out) if args.resume else None
+    if stored is not None:  # every setting from the checkpoint; flags given must agree with it
+        model_config, config = stored
+        given = {**{k: v for k, v in overrides.items()}, **sizes}
+        if args.preset is not None:
+            preset = PRESETS[args.preset].as_dict()
+            given.update({k: v for k, v in preset.items() if k not in overrides})
+        have = {**config.as_dict(), **dataclasses.asdict(model_config)}
+        differ = [
+            f"{k}: checkpoint {have[k]!r}, given {v!r}"
+            for k, v in sorted(given.items())
+            if json.dumps(dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v, sort_keys=True)
+            != json.dumps(have[k], sort_keys=True)
+        ]
+        if differ:
+            raise ValueError(
+                f"--resume: {args.out} was started with other settings ({'; '.join(differ)}); leave those "
+                "flags out to continue it as it was, or train into another --out"
+            )
+        print(f"resuming {args.out} with its stored settings", file=sys.stderr)
+    else:
+        preset = args.preset or "default"
+        config = dataclasses.replace(PRESETS[preset], **overrides)
+        model_config = dataclasses.replace(MODEL_PRESETS.get(preset, LLTConfig()), **sizes)
+    if args.preset == "quick" and args.minutes is None and stored is None:
+        args.minutes = 2.0
+        print("--preset quick: a 2-minute budget (--minutes 2)", file=sys.stderr)
 
     sessions, names, errors = load_sessions(args.data)
     for e in errors:
@@ -158,10 +220,52 @@ def run(args: argparse.Namespace) -> int:
         max_steps=args.max_steps,
         progress=not args.no_progress,
         log=log,
+        say=(lambda line: print(line, file=sys.stderr)) if is_main else None,
     )
     if is_main:
         if log_path.exists():
             plot_learning_curves(log_path, out / "learning_curves.png")
         print(json.dumps(result), file=sys.stderr)
-        print(f"checkpoint: {os.fspath(out)} (step {result.get('step')}, {result['stopped']})")
-    return 0
+        why = {
+            "finished": f"all {config.epochs} epochs done",
+            "max steps": f"--max-steps {args.max_steps} reached",
+            "time budget": f"the --minutes {args.minutes:g} budget was spent"
+            if args.minutes
+            else "time budget",
+            "early stopping": f"no better validation in {config.patience} passes (early stopping)",
+            "interrupted": "interrupted (Ctrl-C); a checkpoint was saved",
+        }[result["stopped"]]
+        step = result.get("step", "?")
+        print(f"checkpoint: {os.fspath(out)} (step {step} of {result['total_steps']}; stopped: {why})")
+        if result["stopped"] in ("interrupted", "time budget", "max steps"):
+            resume = ["llt", "train", "--data", *args.data, "--out", os.fspath(out), "--resume"]
+            if result["stopped"] != "interrupted" and args.minutes:
+                resume += ["--minutes", f"{args.minutes:g}"]
+            print("continue with: " + " ".join(map(shlex.quote, resume)))
+    return 130 if result["stopped"] == "interrupted" else 0
+
+
+def stored_run(out: str):
+    """(model config, train config) of the newest readable checkpoint step in `out`, or None where `out`
+    holds no checkpoint yet."""
+    import pathlib
+
+    from llt_jax import LLTConfig
+    from llt_jax.checkpoint import read_checkpoint_meta, stored_model_config
+    from training.learn.train import TrainConfig
+
+    path = pathlib.Path(out)
+    steps = sorted((int(p.name) for p in path.glob("*") if p.name.isdigit() and p.is_dir()), reverse=True)
+    if not steps:
+        return None
+    problems = []
+    for step in steps:
+        try:
+            _, meta = read_checkpoint_meta(path, step)
+        except ValueError as err:
+            problems.append(str(err))
+            continue
+        return LLTConfig.from_dict(stored_model_config(meta["model_config"])), TrainConfig(
+            **meta["train_config"]
+        )
+    raise ValueError(f"--resume: no readable checkpoint in {out}: " + "; ".join(problems))

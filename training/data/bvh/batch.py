@@ -41,12 +41,15 @@ def session_from_bvh(
     noise=None,
     rig=None,
     mirror: bool = False,
+    augment: int = 0,
 ) -> tuple[dict[str, np.ndarray], BvhMotion]:
     """Read one BVH file and build its session (the simulator's camera, shoe markers and noise model).
 
     The rig (`sample_rig`) and the shoe template (`shoe_template`, sized from the skeleton) are drawn from
     `clip_seed(seed, file name)`; pass `rig` to fix the camera. With `mirror`, the clip's mirror image
     (`training.data.mirror`: left and right swapped, labels exact) with its own draw of rig and markers.
+    With `augment` = i > 0, the i-th time-warped and body-scaled copy (`training.data.warp.draw_warp`, drawn
+    from the clip's cadence; labels exact), again with its own draws; `source` records the factors.
     Returns the session dict (validated, format 1; `training.data.session.save_session` writes it) and the
     motion.
     """
@@ -57,11 +60,21 @@ def session_from_bvh(
     path = pathlib.Path(path)
     clip = read_bvh(path)
     motion = motion_from_clip(clip, fps=fps, joints=joints, units=units, up=up)
+    name = path.name + ("/mirrored" if mirror else "") + (f"/augment{augment}" if augment else "")
+    rng = clip_seed(seed, name)
+    if augment:
+        from training.data import warp
+
+        time_warp, body_scale = warp.draw_warp(rng, warp.cadence(motion))
+        motion = motion_from_clip(
+            warp.time_warp_clip(clip, time_warp), fps=fps, joints=joints, units=units, up=up
+        )
+        motion = warp.scale_motion(motion, body_scale)
+        motion = dataclasses.replace(motion, source={**motion.source, "time_warp": time_warp})
     if mirror:
         from training.data.mirror import mirror_motion
 
         motion = mirror_motion(motion)
-    rng = clip_seed(seed, path.name + ("/mirrored" if mirror else ""))
     rig = sample_rig(rng) if rig is None else rig
     template = shoe_template(motion.subject["foot_length"], motion.subject["ankle_height"], rng=rng)
     source = dict(motion.source)
@@ -193,10 +206,12 @@ def import_files(
     workers: int = 1,
     progress: bool = True,
     mirror: bool = False,
+    augment: int = 0,
 ) -> ImportReport:
     """Import BVH files into session files `out_dir/<file stem>.npz`; bad files are reported and skipped.
 
-    With `mirror`, each clip's mirror image is written too (`<file stem>_mirrored.npz`).
+    With `mirror`, each clip's mirror image is written too (`<file stem>_mirrored.npz`). With `augment` = N,
+    N time-warped, body-scaled copies of each (`<file stem>[_mirrored]_aug<i>.npz`, i = 1..N).
     `workers` > 1 imports in that many processes (spawned; each imports JAX and compiles the label
     function once, so it pays off only for large batches on idle cores). Progress is a tqdm bar on
     stderr when `progress`.
@@ -220,6 +235,12 @@ def import_files(
     if mirror:
         mirrored = {**options, "mirror": True}
         jobs += [(src, out[: -len(".npz")] + "_mirrored.npz", mirrored) for src, out, _ in list(jobs)]
+    if augment > 0:
+        jobs += [
+            (src, out[: -len(".npz")] + f"_aug{i}.npz", {**opts, "augment": i})
+            for src, out, opts in list(jobs)
+            for i in range(1, augment + 1)
+        ]
     report = ImportReport()
     start = time.perf_counter()
     bar = tqdm(total=len(jobs), desc="import-bvh", unit="clip", disable=not progress)
