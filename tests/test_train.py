@@ -363,7 +363,7 @@ def test_resume_takes_the_settings_from_the_checkpoint(session_dir, tmp_path, ca
     # no size or training flags repeated: the checkpoint's are used
     assert main(["train", "--no-progress", "--data", str(session_dir), "--out", out, "--resume"]) == 0
     printed = capsys.readouterr()
-    assert "resuming" in printed.err and "stopped: all 2 epochs done" in printed.out
+    assert "resuming" in printed.err and "(step 20 of 20; stopped: all 20 steps of the schedule done)" in printed.out
     _, _, config = load_model(out)
     assert config == LLTConfig(
         window=10, d_foot=8, foot_layers=1, fusion_layers=1, heads=2, mlp_hidden=8, odometry=True
@@ -405,7 +405,8 @@ def test_quick_preset_trains_the_small_model_with_a_time_budget(session_dir, tmp
 
 
 def test_ctrl_c_saves_a_checkpoint_and_prints_the_resume_command(session_dir, tmp_path):
-    flags = [*TINY_FLAGS, "--epochs", "3", "--eval-every", "1000", "--data", str(session_dir)]
+    # many epochs: the run must still be training when Ctrl-C comes (the programs may come from the cache)
+    flags = [*TINY_FLAGS, "--epochs", "2000", "--eval-every", "100000", "--data", str(session_dir)]
     run = _llt([*flags, "--out", str(tmp_path / "run")])
     lines = []
     while not lines or "stops at the first of" not in lines[-1]:  # the loop is about to start
@@ -421,3 +422,16 @@ def test_ctrl_c_saves_a_checkpoint_and_prints_the_resume_command(session_dir, tm
     assert command.endswith(f"--out {tmp_path / 'run'} --resume")
     steps = [int(p.name) for p in (tmp_path / "run").iterdir() if p.name.isdigit()]
     assert len(steps) == 1 and steps[0] > 0  # saved at the step it stopped, not at a validation pass
+    assert f"(step {steps[0]} of " in output
+
+
+def test_config_max_steps_shortens_the_schedule(frames, tmp_path):
+    import dataclasses
+
+    said = []
+    short = dataclasses.replace(CONFIG, max_steps=5)
+    result = train(frames[0], None, tmp_path / "ck", TINY, short, progress=False, say=said.append)
+    assert result["step"] == result["total_steps"] == 5 and result["stopped"] == "finished"
+    assert "5 steps (the config's max_steps; 2 epochs would be 8)" in said[0]
+    with pytest.raises(ValueError, match="must be positive"):
+        dataclasses.replace(CONFIG, max_steps=-1)

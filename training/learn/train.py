@@ -67,14 +67,19 @@ class TrainConfig:
     """Early stopping: stop after this many validation passes without improvement (0 = never)."""
     seed: int = 0
     augment: AugmentConfig = AugmentConfig()
+    max_steps: int = 0
+    """The schedule's length in steps where fewer than `epochs` take (0 = all epochs); unlike the
+    command's `--max-steps`, which stops a run early, this shortens the learning-rate schedule too."""
 
     def __post_init__(self):
         if isinstance(self.augment, dict):
             object.__setattr__(self, "augment", AugmentConfig(**self.augment))
         if self.schedule not in ("cosine", "constant"):
             raise ValueError(f"TrainConfig: schedule must be 'cosine' or 'constant', not {self.schedule!r}")
-        if self.batch_size < 1 or self.epochs < 1 or self.eval_every < 1:
-            raise ValueError(f"TrainConfig: batch_size, epochs and eval_every must be positive ({self})")
+        if self.batch_size < 1 or self.epochs < 1 or self.eval_every < 1 or self.max_steps < 0:
+            raise ValueError(
+                f"TrainConfig: batch_size, epochs and eval_every must be positive, max_steps 0 or positive ({self})"
+            )
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -89,7 +94,13 @@ PRESETS = {
     # A small model in about two minutes on 2 CPU cores (docs/training.md, "--preset quick"): fewer,
     # sparser windows, a short warm-up and frequent validation.
     "quick": TrainConfig(
-        batch_size=32, learning_rate=3e-3, warmup_steps=50, epochs=3, stride=10, eval_every=100
+        batch_size=32,
+        learning_rate=3e-3,
+        warmup_steps=50,
+        epochs=40,
+        stride=10,
+        eval_every=200,
+        max_steps=4000,
     ),
 }
 
@@ -134,6 +145,14 @@ def host(tree: Any) -> Any:
     return jax.tree_util.tree_map(one, tree)
 
 
+_ADDED_TRAIN_OPTIONS = {"max_steps": 0}
+
+
+def stored_train_config(d: dict[str, Any]) -> dict[str, Any]:
+    """A checkpoint's `train_config` dict with the options it predates filled in as they were then."""
+    return {**_ADDED_TRAIN_OPTIONS, **d}
+
+
 def _check_same_config(directory: pathlib.Path, meta: dict, model_config: LLTConfig, config: TrainConfig):
     want = {
         "model_config": json.loads(model_config.to_json()),
@@ -143,6 +162,8 @@ def _check_same_config(directory: pathlib.Path, meta: dict, model_config: LLTCon
         have = meta.get(name, {})
         if name == "model_config":
             have = stored_model_config(have)
+        else:
+            have = stored_train_config(have)
         diff = sorted(k for k in set(have) | set(value) if have.get(k) != value.get(k))
         if diff:
             details = ", ".join(f"{k}: checkpoint {have.get(k)!r} vs now {value.get(k)!r}" for k in diff)
@@ -356,6 +377,8 @@ def _train(
             f"training data has {len(starts)} windows of {window} frames, fewer than one batch of {config.batch_size}"
         )
     total_steps = steps_per_epoch * config.epochs
+    if config.max_steps:
+        total_steps = min(total_steps, config.max_steps)
     val_starts = (
         window_starts(val_frames, window, window) if val_frames is not None else np.zeros(0, np.int64)
     )
@@ -449,9 +472,11 @@ def _train(
     # --- loop ------------------------------------------------------------------------------------------------
     end = total_steps if max_steps is None else min(total_steps, max_steps)
     if say is not None and is_main:
-        bounds = [
-            f"{total_steps} steps = {config.epochs} epochs x {steps_per_epoch} steps of {config.batch_size} windows"
-        ]
+        if total_steps == steps_per_epoch * config.epochs:
+            schedule = f"{total_steps} steps = {config.epochs} epochs x {steps_per_epoch} steps"
+        else:
+            schedule = f"{total_steps} steps (the config's max_steps; {config.epochs} epochs would be {steps_per_epoch * config.epochs})"
+        bounds = [f"{schedule} of {config.batch_size} windows"]
         if max_steps is not None and max_steps < total_steps:
             bounds.append(f"--max-steps {max_steps}")
         if minutes is not None:

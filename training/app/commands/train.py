@@ -227,7 +227,7 @@ def run(args: argparse.Namespace) -> int:
             plot_learning_curves(log_path, out / "learning_curves.png")
         print(json.dumps(result), file=sys.stderr)
         why = {
-            "finished": f"all {config.epochs} epochs done",
+            "finished": f"all {result['total_steps']} steps of the schedule done",
             "max steps": f"--max-steps {args.max_steps} reached",
             "time budget": f"the --minutes {args.minutes:g} budget was spent"
             if args.minutes
@@ -252,7 +252,7 @@ def stored_run(out: str):
 
     from llt_jax import LLTConfig
     from llt_jax.checkpoint import read_checkpoint_meta, stored_model_config
-    from training.learn.train import TrainConfig
+    from training.learn.train import TrainConfig, stored_train_config
 
     path = pathlib.Path(out)
     steps = sorted((int(p.name) for p in path.glob("*") if p.name.isdigit() and p.is_dir()), reverse=True)
@@ -266,6 +266,6 @@ def stored_run(out: str):
             problems.append(str(err))
             continue
         return LLTConfig.from_dict(stored_model_config(meta["model_config"])), TrainConfig(
-            **meta["train_config"]
+            **stored_train_config(meta["train_config"])
         )
     raise ValueError(f"--resume: no readable checkpoint in {out}: " + "; ".join(problems))
