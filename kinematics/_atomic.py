@@ -24,45 +24,32 @@ def umask_mode(base: int = 0o666) -> int:
 
 
 @contextlib.contextmanager
-def atomic_write(path: str | os.PathLike, mode: str = "w", **open_kwargs: Any) -> Iterator[IO]:
-    """`with atomic_write(path, "w" | "wb") as f:` writes `path` atomically (see the module docstring).
-    The folder is created where missing. On an exception nothing is written and the old file stays."""
-    if mode not in ("w", "wb"):
-        raise ValueError(f"atomic_write: mode must be 'w' or 'wb', got {mode!r}")
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[pathlib.Path]:
+    """For writers that want a file name (OpenCV, matplotlib): `with atomic_path(path) as tmp:` gives a
+    temporary name beside `path` (ending in `path`'s suffix, or `suffix`, which those writers read the
+    format from), and moves it into place with the umask's mode when the block ends without an
+    exception; on one, the temporary file is removed and `path` stays as it was."""
+    p = pathlib.Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{p.stem}.", suffix=".tmp" + (p.suffix if suffix is None else suffix), dir=p.parent
+    )
+    os.close(fd)
     try:
-        with os.fdopen(fd, mode, **open_kwargs) as f:
-            yield f
+        yield pathlib.Path(tmp)
         os.chmod(tmp, umask_mode())
-        os.replace(tmp, path)
+        os.replace(tmp, p)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
 
 
-def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> contextlib.AbstractContextManager:
-    """For writers that want a file name (OpenCV, matplotlib): `with atomic_path(path) as tmp:` gives a
-    temporary name beside `path` (with `path`'s suffix, which those writers read the format from), and
-    moves it into place with the umask's mode when the block ends without an exception."""
-
-    @contextlib.contextmanager
-    def manager() -> Iterator[pathlib.Path]:
-        p = pathlib.Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(
-            prefix=f".{p.stem}.", suffix=".tmp" + (p.suffix if suffix is None else suffix), dir=p.parent
-        )
-        os.close(fd)
-        try:
-            yield pathlib.Path(tmp)
-            os.chmod(tmp, umask_mode())
-            os.replace(tmp, p)
-        except BaseException:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
-            raise
-
-    return manager()
+@contextlib.contextmanager
+def atomic_write(path: str | os.PathLike, mode: str = "w", **open_kwargs: Any) -> Iterator[IO]:
+    """`with atomic_write(path, "w" | "wb") as f:` writes `path` atomically (see the module docstring).
+    The folder is created where missing. On an exception nothing is written and the old file stays."""
+    if mode not in ("w", "wb"):
+        raise ValueError(f"atomic_write: mode must be 'w' or 'wb', got {mode!r}")
+    with atomic_path(path, suffix="") as tmp, open(tmp, mode, **open_kwargs) as f:
+        yield f
