@@ -17,22 +17,29 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import pathlib
 import sys
 import time
 
-import jax
-import jax.numpy as jnp
-import numpy as np
-import optax
-import torch
+# benchmarks/kinematics.py would shadow the kinematics package: import the project with this folder off
+# the path, then put it back (at the end) for torch_llt.
+_HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path = [p for p in sys.path if os.path.abspath(p or ".") != _HERE]
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-from torch_llt import TorchLLT, count_params  # noqa: E402
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import optax  # noqa: E402
+import torch  # noqa: E402
 
+import kinematics  # noqa: E402, F401
 from llt_jax import LLTConfig, init_model  # noqa: E402
 from llt_jax._model import count_params as jax_count_params  # noqa: E402
 from training.learn.losses import llt_loss  # noqa: E402
+
+sys.path.append(str(pathlib.Path(_HERE)))
+from torch_llt import TorchLLT, count_params  # noqa: E402, I001
 
 
 def _median_rate(fn, steps: int, runs: int) -> list[float]:
