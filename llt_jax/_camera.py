@@ -90,12 +90,7 @@ def mount_transform(
     # Camera looking straight forward: x_c = -y_waist (right), y_c = -z_waist (down), z_c = x_waist.
     R_level = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
     # Pitching down is a positive rotation about the waist's +y axis (x forward tips toward -z).
-    R = (
-        rot_z(np.deg2rad(yaw_deg))
-        @ rot_y(np.deg2rad(pitch_down_deg))
-        @ R_level
-        @ rot_z(np.deg2rad(roll_deg))
-    )
+    R = rot_z(np.deg2rad(yaw_deg)) @ rot_y(np.deg2rad(pitch_down_deg)) @ R_level @ rot_z(np.deg2rad(roll_deg))
     T = np.eye(4)
     T[:3, :3] = R
     T[:3, 3] = (forward, lateral, height)

@@ -98,7 +98,10 @@ def shoe_template(
     """
     L, h = float(foot_length), float(ankle_height)
     left = np.array(
-        [[a * L, y, -h + z] for a, y, z in zip(layout.along, layout.lateral_m, layout.above_sole_m, strict=True)]
+        [
+            [a * L, y, -h + z]
+            for a, y, z in zip(layout.along, layout.lateral_m, layout.above_sole_m, strict=True)
+        ]
     )
     template = np.stack([left, left * _MIRROR])
     if rng is not None:

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -108,15 +109,18 @@ class Tracker:
 
 def resampling(fps: float, model_fps: float) -> tuple[int, int]:
     """`(p, q)`: the tracker's window gets p slots at the model's rate for every q frames of data at `fps`,
-    `p / q` the ratio `model_fps / fps` as a fraction with a denominator up to 16: (2, 1) at 15 fps for a
-    30 fps model, (1, 2) at 60 fps, (6, 5) at 25 fps; (1, 1) where the rates are within 5 % (frame for
-    slot)."""
+    `p / q` the ratio `model_fps / fps` as a fraction with a small denominator (up to 16, more for data
+    over 16 times the model's rate), within 1 %: (2, 1) at 15 fps for a 30 fps model, (1, 2) at 60 fps,
+    (6, 5) at 25 fps, (3, 100) at 1000 fps; (1, 1) where the rates are within 5 % (frame for slot)."""
     import fractions
 
     ratio = float(model_fps) / float(fps)
     if abs(ratio - 1.0) <= 0.05:
         return 1, 1
-    frac = fractions.Fraction(ratio).limit_denominator(16)
+    # denominators up to 16 for rates up to the model's; more for faster data, so that p / q stays close
+    frac = fractions.Fraction(ratio).limit_denominator(max(16, math.ceil(16.0 / ratio)))
+    if frac.numerator == 0 or abs(frac.numerator / frac.denominator / ratio - 1.0) > 0.01:
+        raise ValueError(f"cannot resample {fps:g} fps data for a {model_fps:g} fps model")
     return frac.numerator, frac.denominator
 
 
@@ -563,23 +567,17 @@ def track_batch(
     )
 
 
-_CONSTANT_STEPS: dict[int, tuple[Any, Callable]] = {}
-
-
 def _constant_step(tracker: Tracker) -> Callable:
     """The step jitted with the tracker's arrays as constants rather than arguments (XLA folds their
     layouts, which lowers the per-frame latency at batch 1; benchmarks/realtime.py measures it), one per
-    `Tracker` object: every `StreamingTracker` of one tracker shares the compiled program (a second one
-    compiled it again: a frozen frame of seconds in a live stream)."""
-    import weakref
-
-    key = id(tracker)
-    entry = _CONSTANT_STEPS.get(key)
-    if entry is None or entry[0]() is not tracker:
-        ref = weakref.ref(tracker, lambda _, steps=_CONSTANT_STEPS: steps.pop(key, None))
-        entry = (ref, jax.jit(functools.partial(_step, tracker)))
-        _CONSTANT_STEPS[key] = entry
-    return entry[1]
+    `Tracker` object, kept on the object: every `StreamingTracker` of one tracker shares the compiled
+    program (a second one compiled it again: a frozen frame of seconds in a live stream), and it goes
+    with the tracker when that is collected."""
+    step = tracker.__dict__.get("_constant_step")
+    if step is None:
+        step = jax.jit(functools.partial(_step, tracker))
+        object.__setattr__(tracker, "_constant_step", step)  # a cache, not a field of the pytree
+    return step
 
 
 class StreamingTracker:

@@ -283,6 +283,9 @@ def test_data_at_other_rates_is_resampled_the_same_in_step_and_batch(fps):
     assert L.resampling(15.0, 30.0) == (2, 1) and L.resampling(60.0, 30.0) == (1, 2)
     assert L.resampling(30.5, 30.0) == (1, 1) and L.resampling(25.0, 30.0) == (6, 5)
     assert L.resampling(50.0, 30.0) == (3, 5) and L.resampling(90.0, 30.0) == (1, 3)
+    for rate in (600.0, 700.0, 1000.0, 6.0, 1.0):  # p / q within 1 % of the ratio, whatever the rate
+        p, q = L.resampling(rate, 30.0)
+        assert p >= 1 and abs(p / q / (30.0 / rate) - 1.0) <= 0.01, (rate, p, q)
     s = simulate_session(4, 0.1, fps=fps)
     tracker = L.make_tracker(s["template"], s["T_waist_camera"], fps=fps)
     assert float(tracker.model_fps) == 30.0 and (tracker.upsample, tracker.downsample) == L.resampling(
@@ -296,3 +299,19 @@ def test_data_at_other_rates_is_resampled_the_same_in_step_and_batch(fps):
         labels.append(np.asarray(out.labels))
     np.testing.assert_allclose(np.stack(labels), batch.labels, atol=2e-5)
     np.testing.assert_allclose(batch.angular_speed, np.asarray(batch.labels)[:, 2] * 30.0, rtol=1e-6)
+
+
+def test_a_streams_compiled_step_goes_with_its_tracker(session):
+    """Every stream of a tracker shares one compiled step, kept on the tracker: collected with it."""
+    import gc
+    import weakref
+
+    tracker = L.make_tracker(
+        session["template"], session["T_waist_camera"], fps=30.0, model=_constant_model([0, 0, 0])
+    )
+    a, b = L.StreamingTracker(tracker), L.StreamingTracker(tracker)
+    assert a._step is b._step
+    ref = weakref.ref(tracker)
+    del tracker, a, b
+    gc.collect()
+    assert ref() is None

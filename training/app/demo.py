@@ -220,7 +220,8 @@ def _keyframes(video: pathlib.Path, path: pathlib.Path, segment: np.ndarray) -> 
     cap.release()
     if rows:
         with atomic_path(path) as tmp:
-            cv2.imwrite(str(tmp), np.concatenate(rows, 0))
+            if not cv2.imwrite(str(tmp), np.concatenate(rows, 0)):
+                raise OSError(f"{path}: OpenCV could not write the image")
     return path
 
 

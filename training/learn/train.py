@@ -314,7 +314,9 @@ def train(
 
     interrupted = threading.Event()
     previous_handler = None
-    if threading.current_thread() is threading.main_thread():
+    # One process only: with several (jax.distributed), one interrupted process would stop while the
+    # others wait in a collective; there Ctrl-C stops the run as before, and --resume continues it.
+    if threading.current_thread() is threading.main_thread() and jax.process_count() == 1:
 
         def on_sigint(signum, frame):
             if interrupted.is_set():  # a second Ctrl-C: stop now, without a checkpoint
@@ -513,7 +515,19 @@ def _train(
         n_window += config.batch_size
         bar.update(1)
         out_of_time = minutes is not None and time.monotonic() - t_start > 60.0 * minutes
-        if step % config.eval_every == 0 or step == end or out_of_time or interrupted.is_set():
+        if interrupted.is_set() and not (step % config.eval_every == 0 or step == end or out_of_time):
+            # Ctrl-C between validation passes: a checkpoint now, without an extra validation pass (it
+            # would change the early-stopping state, so a resumed run would differ from an uninterrupted one)
+            record = {
+                **record,
+                "step": step,
+                "epoch": step / steps_per_epoch,
+                "elapsed_s": time.monotonic() - t_start,
+            }
+            save(state, step)
+            stopped = "interrupted"
+            break
+        if step % config.eval_every == 0 or step == end or out_of_time:
             train_terms = jax.tree_util.tree_map(lambda *x: float(np.mean(host(jnp.stack(x)))), *losses)
             rate = n_window / max(time.monotonic() - t_window, 1e-9)
             val = (

@@ -150,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
             if source.get("generator") != "llt markers" or source.get("ground_truth", False):
                 raise ValueError(
                     f"--profile {args.profile}: {path} knows its camera mount and body already (simulated, "
-                    "imported or given a profile by llt markers); profiles are for real recordings"
+                    "imported or rendered); profiles are for real recordings and their sessions"
                 )
             profile = prof.load_profile(args.profile)
             prof.apply_profile(session, profile)
