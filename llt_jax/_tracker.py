@@ -160,15 +160,12 @@ def make_tracker(
     if T_waist_camera.shape != (4, 4):
         raise ValueError(f"T_waist_camera must be (4, 4), got {T_waist_camera.shape}")
     for name, value in (("template", template), ("T_waist_camera", T_waist_camera)):
-        if not bool(jnp.all(jnp.isfinite(value))):
+        if not np.all(np.isfinite(np.asarray(value))):  # checked on the host: no device program
             raise ValueError(
                 f"{name} holds a value that is not finite (NaN or infinity): {np.asarray(value)}"
             )
-    R = np.asarray(T_waist_camera[:3, :3], np.float64)
-    if (
-        np.abs(R.T @ R - np.eye(3)).max() > 1e-3
-        or np.abs(np.asarray(T_waist_camera[3]) - [0, 0, 0, 1]).max() > 1e-6
-    ):
+    T = np.asarray(T_waist_camera, np.float64)
+    if np.abs(T[:3, :3].T @ T[:3, :3] - np.eye(3)).max() > 1e-3 or np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-6:
         raise ValueError(
             "T_waist_camera must be a rigid transform (a rotation, a translation, last row 0 0 0 1)"
         )

@@ -125,7 +125,7 @@ class SourceBase:
         self.close()
 
     def close(self) -> None:
-        pass
+        """Release what the reader holds open (a file, a pipeline); the in-memory readers hold nothing."""
 
     def _frame(self, index, timestamp, colour, depth, previous_timestamp, problem="") -> Frame:
         if not problem:

@@ -172,16 +172,40 @@ def _check_same_config(directory: pathlib.Path, meta: dict, model_config: LLTCon
             )
 
 
+def _step_metas(out_dir, steps):
+    """`(step, meta, None)` for each step whose meta reads, `(step, None, problem)` for the others, in the
+    order of `steps`."""
+    for step in steps:
+        try:
+            yield step, read_checkpoint_meta(out_dir, step)[1], None
+        except ValueError as err:
+            yield step, None, str(err)
+
+
+def stored_configs(out_dir: str | os.PathLike) -> tuple[LLTConfig, TrainConfig] | None:
+    """The model and train configs of the newest checkpoint step in `out_dir` whose meta reads (what
+    `llt train --resume` continues with), or None where `out_dir` holds no checkpoint yet."""
+    path = pathlib.Path(out_dir)
+    steps = sorted((int(p.name) for p in path.glob("*") if p.name.isdigit() and p.is_dir()), reverse=True)
+    if not steps:
+        return None
+    problems = []
+    for _, meta, problem in _step_metas(path, steps):
+        if meta is not None:
+            model_config = LLTConfig.from_dict(stored_model_config(meta["model_config"]))
+            return model_config, TrainConfig(**stored_train_config(meta["train_config"]))
+        problems.append(problem)
+    raise ValueError(f"--resume: no readable checkpoint in {out_dir}: " + "; ".join(problems))
+
+
 def _restore_intact(mngr, out_dir, abstract, model_config, config, say):
     """(step, meta, restored items) of the newest checkpoint step that reads back intact; damaged newer
     steps are skipped with a line to `say`. A config mismatch is an error, not damage."""
     steps = sorted(mngr.all_steps(), reverse=True)
     problems = []
-    for step in steps:
-        try:
-            step, meta = read_checkpoint_meta(out_dir, step)
-        except ValueError as err:
-            problems.append(str(err))
+    for step, meta, problem in _step_metas(out_dir, steps):
+        if meta is None:
+            problems.append(problem)
         else:
             _check_same_config(out_dir, meta, model_config, config)
             try:

@@ -122,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
 
     from llt_jax import LLTConfig
     from training.data.windows import AugmentConfig, frames_from_sessions, load_sessions, split_by_session
-    from training.learn.train import MODEL_PRESETS, PRESETS, plot_learning_curves, train
+    from training.learn.train import MODEL_PRESETS, PRESETS, plot_learning_curves, stored_configs, train
 
     overrides = {
         "drift_weight": args.drift_weight,
@@ -148,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
         "odometry",
     )
     sizes = {k: getattr(args, k) for k in size_keys if getattr(args, k) is not None}
-    stored = stored_run(args.out) if args.resume else None
+    stored = stored_configs(args.out) if args.resume else None
     if stored is not None:  # every setting from the checkpoint; flags given must agree with it
         model_config, config = stored
         given = {**{k: v for k, v in overrides.items()}, **sizes}
@@ -243,29 +243,3 @@ def run(args: argparse.Namespace) -> int:
                 resume += ["--minutes", f"{args.minutes:g}"]
             print("continue with: " + " ".join(map(shlex.quote, resume)))
     return 130 if result["stopped"] == "interrupted" else 0
-
-
-def stored_run(out: str):
-    """(model config, train config) of the newest readable checkpoint step in `out`, or None where `out`
-    holds no checkpoint yet."""
-    import pathlib
-
-    from llt_jax import LLTConfig
-    from llt_jax.checkpoint import read_checkpoint_meta, stored_model_config
-    from training.learn.train import TrainConfig, stored_train_config
-
-    path = pathlib.Path(out)
-    steps = sorted((int(p.name) for p in path.glob("*") if p.name.isdigit() and p.is_dir()), reverse=True)
-    if not steps:
-        return None
-    problems = []
-    for step in steps:
-        try:
-            _, meta = read_checkpoint_meta(path, step)
-        except ValueError as err:
-            problems.append(str(err))
-            continue
-        return LLTConfig.from_dict(stored_model_config(meta["model_config"])), TrainConfig(
-            **stored_train_config(meta["train_config"])
-        )
-    raise ValueError(f"--resume: no readable checkpoint in {out}: " + "; ".join(problems))
