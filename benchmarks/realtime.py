@@ -9,6 +9,9 @@ version over a one-hour session, and memory.
 - With vision: 640x480 RGB-D frames rendered (`training.sim.render`) from a short simulated walk (stand,
   then straight ahead), looped with increasing timestamps, each timed through `vision.track_frame`
   (OpenCV) plus the step.
+- With IMU fusion: the same session's simulated D435i samples fused by a tracker with the shipped IMU
+  model, against the vision-only tracker, in alternating blocks of frames (5 rounds; medians), without the
+  vision front end: `step_ms_p50_imu` and the difference `imu_overhead_ms` (target: within 0.3 ms).
 - Batch: `llt_jax.track_batch` over the whole hour (fits and LLT vectorised, the feet and IK in one scan),
   timed warm (the second call).
 - Peak memory: the process's maximum resident set (ru_maxrss).
@@ -42,13 +45,22 @@ from training.data.simulated import simulate_session  # noqa: E402
 
 
 def stream_latency(tracker, session, steps: int | None = None) -> np.ndarray:
+    """Per-frame milliseconds of `push_markers` (with the frame's IMU samples for a tracker with IMU)."""
     stream = L.StreamingTracker(tracker)  # a new stream of the same tracker: no compilation
     m, v, n, t = (session[k] for k in ("markers", "marker_visible", "floor_normal_camera", "timestamps"))
     total = len(t) if steps is None else min(steps, len(t))
+    imu = None
+    if tracker.imu:
+        ends = np.searchsorted(session["imu_time"], t[:total], side="right")
+        starts = np.concatenate([[0], ends[:-1]])
+        imu = [
+            tuple(session[k][a:b] for k in ("imu_time", "gyro", "accel"))
+            for a, b in zip(starts, ends, strict=True)
+        ]
     out = np.empty(total)
     for i in range(total):
         a = time.perf_counter()
-        jax.device_get(stream.push_markers(m[i], v[i], n[i], t[i]))
+        jax.device_get(stream.push_markers(m[i], v[i], n[i], t[i], imu=None if imu is None else imu[i]))
         out[i] = time.perf_counter() - a
     return 1e3 * out
 
@@ -86,6 +98,21 @@ def main() -> int:
             f"frames over 20 ms: {len(slow)}, at {slow[:10].tolist()} ({ms[slow[:10]].round(1).tolist()} ms)"
         )
     rss_stream = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+    # with IMU fusion, against vision only, in alternating blocks of the same frames
+    imu_tracker = tracker_for(session, L.load_model(imu=True), imu=True)
+    stream_latency(imu_tracker, session, 20)  # compile
+    block = min(n, 3000)
+    rounds_vision, rounds_imu = [], []
+    for _ in range(5):
+        rounds_vision.append(float(np.median(stream_latency(tracker, session, block))))
+        rounds_imu.append(float(np.median(stream_latency(imu_tracker, session, block))))
+    step_imu, step_plain = float(np.median(rounds_imu)), float(np.median(rounds_vision))
+    overhead = float(np.median(np.subtract(rounds_imu, rounds_vision)))
+    print(
+        f"step with IMU fusion (IMU model): median {step_imu:.3f} ms against {step_plain:.3f} ms from vision "
+        f"only in the same rounds ({block} frames x 5 each): +{overhead:.3f} ms"
+    )
 
     # with vision: rendered frames, looped
     from training.sim.render import RenderConfig, render_session
@@ -136,6 +163,9 @@ def main() -> int:
         "step_ms_p50_no_vision": float(np.median(ms)),
         "step_ms_p99_no_vision": float(np.percentile(ms, 99)),
         "step_ms_max": float(ms.max()),
+        "step_ms_p50_imu": step_imu,
+        "step_ms_p50_vision_only_paired": step_plain,
+        "imu_overhead_ms": overhead,
         "frames_over_20ms": int(len(slow)),
         "vision_ms_p50": float(np.median(vis_ms)),
         "first_tenth_ms_p50": first,

@@ -21,6 +21,7 @@ from kinematics._geometry import safe_normalize as safe_normalize
 from kinematics._geometry import wrap_angle as wrap_angle
 from kinematics._geometry import yaw_of as yaw_of
 
+from ._batch import track_batch as track_batch
 from ._cache import enable_compilation_cache as enable_compilation_cache
 from ._camera import CAMERA_FPS as CAMERA_FPS
 from ._camera import DEFAULT_MOUNT as DEFAULT_MOUNT
@@ -30,6 +31,9 @@ from ._camera import Mount as Mount
 from ._camera import mount_transform as mount_transform
 from ._camera import project as project
 from ._camera import unproject as unproject
+from ._imu import MAX_IMU_SAMPLES as MAX_IMU_SAMPLES
+from ._imu import ImuPacker as ImuPacker
+from ._imu import pack_session_imu as pack_session_imu
 from ._markers import DEFAULT_COLOURS as DEFAULT_COLOURS
 from ._markers import DEFAULT_LAYOUT as DEFAULT_LAYOUT
 from ._markers import LATERAL as LATERAL
@@ -52,14 +56,13 @@ from ._procrustes import calibrate_template as calibrate_template
 from ._procrustes import calibrate_template_walking as calibrate_template_walking
 from ._procrustes import features_from_fit as features_from_fit
 from ._procrustes import fit_feet as fit_feet
-from ._tracker import StreamingTracker as StreamingTracker
+from ._streaming import StreamingTracker as StreamingTracker
 from ._tracker import Tracker as Tracker
 from ._tracker import TrackerFrame as TrackerFrame
 from ._tracker import TrackerState as TrackerState
 from ._tracker import init_state as init_state
 from ._tracker import make_tracker as make_tracker
 from ._tracker import resampling as resampling
-from ._tracker import track_batch as track_batch
 from ._tracker import tracker_step as tracker_step
 from ._trajectory import integrate_labels as integrate_labels
 from ._trajectory import labels_from_trajectory as labels_from_trajectory
@@ -75,6 +78,7 @@ _LAZY_MODULES = ("vision", "recording", "checkpoint")
 _LAZY_NAMES = {
     "Frame": "recording",
     "FrameSource": "recording",
+    "ImuSamples": "recording",
     "RecordingWriter": "recording",
     "open_recording": "recording",
     "write_recording": "recording",

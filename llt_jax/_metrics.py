@@ -6,7 +6,9 @@ MAE (rad/s), and the fraction of frames whose relative error lies inside the per
 the true value is not near zero (true speed >= 0.1 m/s, true |omega| >= 0.1 rad/s), with the number of
 frames each fraction rests on. Trajectory: ATE (RMSE of positions, both paths starting at the same pose),
 RTE over 10 s windows (RMSE of the end-point error of every 10 s stretch, each started from the true pose),
-and end-point drift in % of the distance walked.
+end-point drift in % of the distance walked, and heading drift: the end heading's error in degrees per
+minute of walking (frames whose true speed or turn rate is not near zero; both paths start at the same
+heading).
 
 Host-side numpy (these are reports, not part of a differentiable program). Inputs are one session's
 per-frame arrays: pred and labels (T, 3) = (v_fwd, v_left, theta per frame), valid (T,) bool, segment
@@ -89,15 +91,36 @@ def integrate(
 
 
 def trajectory_metrics(
-    pred: np.ndarray, labels: np.ndarray, dt: np.ndarray, rte_seconds: float = 10.0
+    pred: np.ndarray,
+    labels: np.ndarray,
+    dt: np.ndarray,
+    rte_seconds: float = 10.0,
+    path: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict[str, float]:
-    """ATE, RTE and drift of one session's integrated prediction against its integrated labels."""
-    p_pred, yaw_pred = integrate(pred, dt)
+    """ATE, RTE, drift and heading drift of one session's integrated prediction against its integrated
+    labels. `path`: the tracker's own positions (T, 2) and headings (T,) per frame, both starting at the
+    origin facing +x (with IMU fusion the heading follows the gyro, not the integrated turn estimates);
+    None: the predictions integrated."""
+    # Poses at the session's T frames (the integration's extra point after the last frame rests on the last
+    # frame's estimate, whose label does not exist: a session's last label is never valid).
+    if path is None:
+        p_pred, yaw_pred = integrate(pred, dt)
+        p_pred, yaw_pred = p_pred[:-1], yaw_pred[:-1]
+    else:
+        p_pred, yaw_pred = (np.asarray(a, np.float64) for a in path)
+        yaw_pred = np.unwrap(yaw_pred)
     p_true, yaw_true = integrate(labels, dt)
+    p_true, yaw_true = p_true[:-1], yaw_true[:-1]
+    # minutes of walking: frames whose true speed or turn rate is not near zero (standing left out)
+    lab, step = np.asarray(labels, np.float64), np.asarray(dt, np.float64)
+    moving = (np.linalg.norm(lab[:, :2], axis=-1) >= MIN_SPEED_MPS) | (
+        np.abs(lab[:, 2]) / np.maximum(step, 1e-9) >= MIN_ANGULAR_RADPS
+    )
+    walking = float(np.sum(step[:-1][moving[:-1]]) / 60.0)
     err = np.linalg.norm(p_pred - p_true, axis=-1)
     distance = float(np.sum(np.linalg.norm(np.diff(p_true, axis=0), axis=-1)))
     # RTE: every stretch of rte_seconds, the prediction started from the true pose at its first frame.
-    t = np.concatenate([[0.0], np.cumsum(np.asarray(dt, np.float64))])
+    t = np.concatenate([[0.0], np.cumsum(np.asarray(dt, np.float64))])[:-1]
     ends = np.searchsorted(t, t + rte_seconds - 1e-6)  # the first frame at least rte_seconds later
     starts = np.nonzero(ends < len(t))[0]
     rte_sq = []
@@ -115,8 +138,18 @@ def trajectory_metrics(
         "end_error_m": float(err[-1]),
         "distance_m": distance,
         "drift_pct": 100.0 * float(err[-1]) / distance if distance > 0 else float("nan"),
+        "heading_error_deg": float(np.degrees(abs(_wrap(yaw_pred[-1] - yaw_true[-1])))),
+        "minutes": float(t[-1] / 60.0),
+        "walking_minutes": walking,
+        "heading_drift_deg_per_min": float(np.degrees(abs(_wrap(yaw_pred[-1] - yaw_true[-1]))) / walking)
+        if walking > 0
+        else float("nan"),
         "frames": int(len(dt)),
     }
+
+
+def _wrap(angle: float) -> float:
+    return float((angle + np.pi) % (2 * np.pi) - np.pi)
 
 
 def _rot(yaw: float) -> np.ndarray:
@@ -134,7 +167,10 @@ def combine_trajectories(per_session: Sequence[dict[str, float]]) -> dict[str, f
     rte = np.sqrt(np.sum(windows * rte_vals) / np.sum(windows)) if windows.sum() else float("nan")
     dist = sum(s["distance_m"] for s in per_session)
     drift = 100.0 * sum(s["end_error_m"] for s in per_session) / dist if dist > 0 else float("nan")
+    minutes = sum(s.get("walking_minutes", s.get("minutes", 0.0)) for s in per_session)
+    heading = sum(s.get("heading_error_deg", 0.0) for s in per_session)
     return {
+        "heading_drift_deg_per_min": float(heading / minutes) if minutes > 0 else float("nan"),
         "ate_m": float(ate),
         "rte_10s_m": float(rte),
         "drift_pct": float(drift),

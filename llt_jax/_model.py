@@ -35,8 +35,12 @@ from jax import Array
 
 from kinematics._geometry import matrix_from_rot6d, safe_arctan2, wrap_angle
 
+from ._imu import N_IMU
+
 N_FEATURES = 9
 DEFAULT_CHECKPOINT = pathlib.Path(__file__).resolve().parent / "checkpoints" / "default"
+IMU_CHECKPOINT = pathlib.Path(__file__).resolve().parent / "checkpoints" / "imu"
+"""The shipped model with IMU inputs (`LLTConfig.imu`), for recordings with a D435i's IMU."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,6 +69,9 @@ class LLTConfig:
     """Also embed each foot's planted-foot odometry: the planar motion of the camera's floor frame between
     the previous frame and this one if the foot's toe, or its heel, stood still (zero unless the foot is
     visible in both frames; `_odometry`)."""
+    imu: bool = False
+    """Also take the per-frame IMU summary (`llt_jax._imu`, N_IMU numbers and a valid flag per frame): it
+    is embedded and added to the fused streams before the fusion blocks (zero where not valid)."""
     label_scale: tuple[float, float, float] = (1.0, 1.0, 0.05)
 
     def __post_init__(self):
@@ -242,6 +249,8 @@ class LowerLimbTransformer(nnx.Module):
         )
         self.foot_norm = StackedLayerNorm(2, c.d_foot)
         d = 2 * c.d_foot
+        if c.imu:
+            self.imu_embed = StackedLinear(1, N_IMU + 1, d, rngs=rngs)
         self.fusion_blocks = nnx.List(
             [Block(1, d, c.heads, c.ffn_factor, rngs=rngs) for _ in range(c.fusion_layers)]
         )
@@ -249,9 +258,18 @@ class LowerLimbTransformer(nnx.Module):
         self.mlp = StackedLinear(1, d, c.mlp_hidden, rngs=rngs)
         self.head = StackedLinear(1, c.mlp_hidden, 3, rngs=rngs)
 
-    def __call__(self, features: Array, visible: Array, last_only: bool = False) -> Array:
+    def __call__(
+        self,
+        features: Array,
+        visible: Array,
+        last_only: bool = False,
+        imu: Array | None = None,
+        imu_valid: Array | None = None,
+    ) -> Array:
         """With `last_only` the output is (..., 1, 3), the last frame's, computed without the other frames'
-        fusion queries and heads (streaming inference; same values as the full output's last frame)."""
+        fusion queries and heads (streaming inference; same values as the full output's last frame).
+        `imu` (..., N, N_IMU) and `imu_valid` (..., N) bool: the IMU summary, for a model with `imu`
+        (None: no IMU in any frame)."""
         c = self.config
         assert features.shape[-3:] == (c.window, 2, N_FEATURES), features.shape
         assert visible.shape == features.shape[:-1], (visible.shape, features.shape)
@@ -275,6 +293,13 @@ class LowerLimbTransformer(nnx.Module):
         x = jnp.where(seen, x, 0.0)
         *lead, n, s, d = x.shape
         z = x.reshape(*lead, n, 1, s * d)
+        if c.imu:
+            if imu is None:
+                imu = jnp.zeros((*lead, n, N_IMU), jnp.float32)
+                imu_valid = jnp.zeros((*lead, n), bool)
+            ok = imu_valid.astype(bool)[..., None]
+            u = jnp.concatenate([jnp.where(ok, imu.astype(jnp.float32), 0.0), ok.astype(jnp.float32)], -1)
+            z = z + jnp.where(ok[..., None], self.imu_embed(u[..., None, :]), 0.0)
         blocks = list(self.fusion_blocks)
         if last_only and not blocks:
             z = z[..., -1:, :, :]
@@ -302,8 +327,17 @@ def _init_params(config: LLTConfig, key: Array) -> Any:
 def make_apply(graphdef: nnx.GraphDef) -> ApplyFn:
     """The pure inference function of a split module: `apply_fn(params, features, visible)`."""
 
-    def apply_fn(params: Any, features: Array, visible: Array, last_only: bool = False) -> Array:
-        return nnx.merge(graphdef, nnx.State(params))(features, visible, last_only=last_only)
+    def apply_fn(
+        params: Any,
+        features: Array,
+        visible: Array,
+        last_only: bool = False,
+        imu: Array | None = None,
+        imu_valid: Array | None = None,
+    ) -> Array:
+        return nnx.merge(graphdef, nnx.State(params))(
+            features, visible, last_only=last_only, imu=imu, imu_valid=imu_valid
+        )
 
     return apply_fn
 
@@ -339,8 +373,11 @@ def _checkpoint_key(path: pathlib.Path) -> tuple:
     return (str(path), path.stat().st_mtime_ns, *((p.name, p.stat().st_mtime_ns) for p in steps))
 
 
-def load_model(checkpoint: str | pathlib.Path | None = None) -> tuple[ApplyFn, Any, LLTConfig]:
-    """`(apply_fn, params, config)` of a trained model; the shipped one when `checkpoint` is None.
+def load_model(
+    checkpoint: str | pathlib.Path | None = None, imu: bool = False
+) -> tuple[ApplyFn, Any, LLTConfig]:
+    """`(apply_fn, params, config)` of a trained model; the shipped one when `checkpoint` is None (with
+    `imu`, the shipped model with IMU inputs, `IMU_CHECKPOINT`; else the vision-only default).
 
     `checkpoint` is a directory written by `llt train` (its latest step is used) or a single step
     directory. `apply_fn(params, features (..., N, 2, 9), visible (..., N, 2)) -> (..., N, 3)` is pure:
@@ -350,7 +387,7 @@ def load_model(checkpoint: str | pathlib.Path | None = None) -> tuple[ApplyFn, A
     """
     from .checkpoint import restore_params  # Orbax loads here, not on `import llt_jax`
 
-    path = DEFAULT_CHECKPOINT if checkpoint is None else pathlib.Path(checkpoint)
+    path = (IMU_CHECKPOINT if imu else DEFAULT_CHECKPOINT) if checkpoint is None else pathlib.Path(checkpoint)
     key = _checkpoint_key(path)
     if key not in _LOADED:
         config, params = restore_params(path)

@@ -17,8 +17,16 @@ DESIGN.md's pipeline, composed. Per frame t with timestamp tau_t:
    a short regression line that decays to the neutral stance); leg IK warm-started from the previous
    frame's angles.
 
+With an IMU (`make_tracker(..., T_camera_imu=...)`; `llt_jax._imu`), the IMU samples since the previous frame
+come with each frame as a fixed-size, masked array, and where they are valid: gravity from the
+accelerometer (a complementary filter) replaces the floor normal in the fits and the trunk's tilt; psi is
+the gyro's bias-corrected heading, and the frame's turn estimate (what step 1 of the next frame would
+integrate without IMU) is the gyro's rate half a frame ahead or the IMU model's (`Tracker.imu_turn`); a
+model trained with IMU inputs (`LLTConfig.imu`) gets the per-frame IMU summary as an extra input stream.
+A frame without valid IMU data is tracked from vision alone.
+
 `TrackerState` is a pytree; `tracker_step` is one jitted call with no host round trip and no
-recompilation from frame to frame. `track_batch` runs a whole recording at once (fits and the LLT over
+recompilation from frame to frame. `track_batch` (`llt_jax._batch`) runs a whole recording at once (fits and the LLT over
 every window vectorised, the integration by cumulative sums, the feet and IK in one `lax.scan`) and gives
 the same trajectory as stepping frame by frame (tests/test_tracker.py).
 """
@@ -40,6 +48,7 @@ from jax.typing import ArrayLike
 import kinematics as kin
 from kinematics._geometry import floor_frame, make_transform, rot_z
 
+from ._imu import MAX_IMU_SAMPLES, N_IMU, ImuFrame, ImuState, imu_lever, imu_step, init_imu
 from ._model import N_FEATURES
 from ._procrustes import features_from_fit, fit_feet
 from ._trajectory import integrate_labels
@@ -56,9 +65,15 @@ from ._trajectory import integrate_labels
         "waist_height",
         "fps",
         "model_fps",
+        "R_camera_imu",
+        "R_waist_imu",
+        "imu_lever",
     ],
     meta_fields=[
         "apply_fn",
+        "imu",
+        "model_imu",
+        "imu_turn",
         "window",
         "ik_iterations",
         "history",
@@ -90,7 +105,23 @@ class Tracker:
     """Shape: (). The data's nominal frame rate."""
     model_fps: Array
     """Shape: (). The rate the model's window runs at: its turn per window slot times this is rad/s."""
+    R_camera_imu: Array | None
+    """Shape: (3, 3). The IMU's axes in the camera frame (None without IMU)."""
+    R_waist_imu: Array | None
+    """Shape: (3, 3). IMU to waist coordinates (None without IMU)."""
+    imu_lever: Array | None
+    """Shape: (3,). The IMU's position relative to the waist's origin, IMU axes (None without IMU)."""
     apply_fn: Callable[[Any, Array, Array], Array]
+    imu: bool
+    """The step takes IMU samples and fuses them (`llt_jax._imu`)."""
+    model_imu: bool
+    """The model takes the IMU summary (`LLTConfig.imu`)."""
+    imu_turn: str
+    """Where the IMU is valid, the estimate of the turn to the next frame is the gyro's rate extrapolated
+    half a frame ahead ("gyro"), the model's estimate ("model": a model with IMU inputs sees the gyro's
+    rates of the whole window), or their mean ("blend"). The heading itself is the gyro's in every case.
+    Chosen on the validation sessions (docs/training.md, "IMU fusion"): the IMU model's on the real clips,
+    the gyro's for a model without IMU inputs."""
     window: int
     ik_iterations: int = 4
     history: int = 8
@@ -133,6 +164,8 @@ def make_tracker(
     model: tuple[Callable, Any, Any] | None = None,
     ik_iterations: int = 4,
     model_fps: float | None = None,
+    T_camera_imu: ArrayLike | None = None,
+    imu_turn: str = "auto",
 ) -> Tracker:
     """A `Tracker` for one user and camera.
 
@@ -150,6 +183,11 @@ def make_tracker(
         in the window: each slot at the model's rate is interpolated from the two frames around it (taken
         from the nearer one where only that one saw the foot). The slots follow the nominal `fps`, frame
         by frame; the trunk integrates over the real time steps.
+      T_camera_imu: (4, 4) the IMU's pose in the camera frame (a D435i's IMU; the recording's or the
+        session's `T_camera_imu`): the step then takes the IMU samples of each frame and fuses them
+        (`llt_jax._imu`). None (the default): vision only.
+      imu_turn: "gyro", "model", "blend" (their mean) or "auto" (the default: "model" for a model with
+        IMU inputs, else "gyro"): see `Tracker.imu_turn`.
     """
     from ._model import load_model
 
@@ -179,6 +217,18 @@ def make_tracker(
         model_fps = float(fps)  # frame for slot: the turn per frame times the data's rate
     skeleton = kin.template_skeleton() if skeleton is None else skeleton
     apply_fn, params, config = load_model() if model is None else model
+    if imu_turn not in ("auto", "gyro", "model", "blend"):
+        raise ValueError(f"imu_turn must be 'auto', 'gyro', 'model' or 'blend', got {imu_turn!r}")
+    R_camera_imu = R_waist_imu = lever = None
+    if T_camera_imu is not None:
+        T_ci = np.asarray(T_camera_imu, np.float64)
+        if T_ci.shape != (4, 4) or not np.all(np.isfinite(T_ci)):
+            raise ValueError(f"T_camera_imu must be a finite (4, 4) transform, got {T_ci.shape}")
+        if np.abs(T_ci[:3, :3].T @ T_ci[:3, :3] - np.eye(3)).max() > 1e-3 or np.linalg.det(T_ci[:3, :3]) < 0:
+            raise ValueError("T_camera_imu must be a rigid transform (its rotation is not orthonormal)")
+        R_camera_imu = jnp.asarray(T_ci[:3, :3], jnp.float32)
+        R_waist_imu = jnp.asarray(np.asarray(T_waist_camera, np.float64)[:3, :3] @ T_ci[:3, :3], jnp.float32)
+        lever = jnp.asarray(imu_lever(T_waist_camera, T_ci))
     Ts_neutral = kin.foot_poses(skeleton, skeleton.q_neutral).astype(jnp.float32)
     sole = jnp.mean(skeleton.points_foot[..., 2])
     waist_height = -(jnp.mean(Ts_neutral[:, 2, 3]) + sole)
@@ -191,7 +241,13 @@ def make_tracker(
         waist_height=jnp.asarray(waist_height, jnp.float32),
         fps=jnp.asarray(fps, jnp.float32),
         model_fps=jnp.asarray(model_fps, jnp.float32),
+        R_camera_imu=R_camera_imu,
+        R_waist_imu=R_waist_imu,
+        imu_lever=lever,
         apply_fn=apply_fn,
+        imu=R_camera_imu is not None,
+        model_imu=bool(getattr(config, "imu", False)),
+        imu_turn=imu_turn if imu_turn != "auto" else ("model" if getattr(config, "imu", False) else "gyro"),
         window=int(config.window),
         ik_iterations=int(ik_iterations),
         upsample=upsample,
@@ -223,6 +279,18 @@ class TrackerState(NamedTuple):
     """Shape: (2, 9). The last frame's own features (the window's slots may be resampled from it)."""
     last_visible: Array | None = None
     """Shape: (2,) bool."""
+    imu: ImuState | None = None
+    """The IMU fusion's state (None for a tracker without IMU)."""
+    imu_offset: Array | None = None
+    """Shape: (). The trunk heading minus the gyro's (set while the IMU is not valid)."""
+    imu_window: Array | None = None
+    """Shape: (N, N_IMU). The window's IMU summaries (a model with IMU inputs; else None)."""
+    imu_window_valid: Array | None = None
+    """Shape: (N,) bool."""
+    last_imu: Array | None = None
+    """Shape: (N_IMU,). The last frame's own IMU summary."""
+    last_imu_valid: Array | None = None
+    """Shape: () bool."""
 
 
 class TrackerFrame(NamedTuple):
@@ -246,6 +314,8 @@ class TrackerFrame(NamedTuple):
     """Shape: (2,) int8. 2 = 3D fit, 1 = planar fit, 0 = not seen."""
     marker_visible: Array
     """Shape: (2, 3) bool."""
+    imu_valid: Array | None = None
+    """Shape: () bool. This frame fused valid IMU data (None for a tracker without IMU)."""
 
 
 def init_state(tracker: Tracker, time: ArrayLike = 0.0, device: jax.Device | None = None) -> TrackerState:
@@ -267,6 +337,15 @@ def init_state(tracker: Tracker, time: ArrayLike = 0.0, device: jax.Device | Non
         last_features=jnp.zeros((2, N_FEATURES), jnp.float32),
         last_visible=jnp.zeros(2, bool),
     )
+    if tracker.imu:
+        state = state._replace(imu=init_imu(), imu_offset=jnp.zeros((), jnp.float32))
+    if tracker.imu and tracker.model_imu:
+        state = state._replace(
+            imu_window=jnp.zeros((n, N_IMU), jnp.float32),
+            imu_window_valid=jnp.zeros(n, bool),
+            last_imu=jnp.zeros(N_IMU, jnp.float32),
+            last_imu_valid=jnp.zeros((), bool),
+        )
     return jax.device_put(state, jax.devices()[0] if device is None else device)
 
 
@@ -367,26 +446,55 @@ def _slot_features(tracker: Tracker, first, i, prev, prev_visible, features, vis
     return slot, slot_visible
 
 
-def _push(tracker: Tracker, state: TrackerState, features, visible):
-    """The window after this frame, at the model's rate (`resampling`)."""
+def _push(tracker: Tracker, frames, window, window_visible, last, last_visible, x, x_visible):
+    """The window (N, S, F), (N, S) after this frame's x (S, F), x_visible (S,), at the model's rate
+    (`resampling`); `last`, `last_visible`: the previous frame's. Feet (S = 2) and the IMU (S = 1) alike."""
     if tracker.upsample == tracker.downsample:
         return (
-            jnp.concatenate([state.features[1:], features[None]], 0),
-            jnp.concatenate([state.visible[1:], visible[None]], 0),
+            jnp.concatenate([window[1:], x[None]], 0),
+            jnp.concatenate([window_visible[1:], x_visible[None]], 0),
         )
-    first, count = _frame_slots(tracker, state.frames)
-    slots, slots_visible = _slot_features(
-        tracker, first, state.frames, state.last_features, state.last_visible, features, visible
-    )
+    first, count = _frame_slots(tracker, frames)
+    slots, slots_visible = _slot_features(tracker, first, frames, last, last_visible, x, x_visible)
     n = tracker.window
-    window = jax.lax.dynamic_slice_in_dim(jnp.concatenate([state.features, slots], 0), count, n, 0)
-    window_visible = jax.lax.dynamic_slice_in_dim(
-        jnp.concatenate([state.visible, slots_visible], 0), count, n, 0
+    out = jax.lax.dynamic_slice_in_dim(jnp.concatenate([window, slots], 0), count, n, 0)
+    out_visible = jax.lax.dynamic_slice_in_dim(
+        jnp.concatenate([window_visible, slots_visible], 0), count, n, 0
     )
-    return window, window_visible
+    return out, out_visible
 
 
-def _step(tracker: Tracker, state: TrackerState, markers, marker_visible, floor_normal_camera, time):
+def _imu_normal(tracker: Tracker, imu: ImuFrame | None, normal: Array) -> Array:
+    """Gravity's up in the camera frame where the IMU is valid, else the (safe) floor normal."""
+    if imu is None:
+        return normal
+    up_camera = jnp.einsum("ij,...j->...i", tracker.R_camera_imu, imu.up)
+    return jnp.where(imu.valid[..., None], up_camera, normal)
+
+
+def _imu_heading(tracker: Tracker, imu: ImuFrame, yaw, offset, theta_fps):
+    """(yaw, omega, offset) where the IMU is valid: the gyro's heading (plus `offset`, the trunk's minus the
+    gyro's, kept while valid), and as the turn rate to the next frame the gyro's rate half a frame ahead
+    (`imu_turn` "gyro") or the model's (`imu_turn` "model"); where not valid the integrated `yaw`, the
+    model's turn, and the offset re-taken."""
+    ahead = {"model": theta_fps, "gyro": imu.rate_ahead, "blend": 0.5 * (theta_fps + imu.rate_ahead)}[
+        tracker.imu_turn
+    ]
+    yaw = jnp.where(imu.valid, imu.yaw + offset, yaw)
+    omega = jnp.where(imu.valid, ahead, theta_fps)
+    return yaw, omega, jnp.where(imu.valid, offset, yaw - imu.yaw)
+
+
+def _step(
+    tracker: Tracker,
+    state: TrackerState,
+    markers,
+    marker_visible,
+    floor_normal_camera,
+    time,
+    imu_samples=None,
+    imu_mask=None,
+):
     time = jnp.asarray(time, jnp.float32)
     normal = _safe_normal(tracker, floor_normal_camera)
     # 1. move the trunk by the previous estimate over the real time step
@@ -396,12 +504,47 @@ def _step(tracker: Tracker, state: TrackerState, markers, marker_visible, floor_
         jnp.stack([v[0], v[1], dt * v[2]])[None], dt[None], p0=state.position, yaw0=state.yaw
     )
     position, yaw = positions[1], yaws[1]
+    imu_state = imu = None
+    if tracker.imu:
+        imu_state, imu = imu_step(
+            state.imu, imu_samples, imu_mask, dt, tracker.R_waist_imu, 1.0 / tracker.fps, tracker.imu_lever
+        )
+        normal = _imu_normal(tracker, imu, normal)
     # 2. fit the feet, push the features
     features, visible, fit_kind, T_camera_foot = _features(tracker, markers, marker_visible, normal)
-    window, window_visible = _push(tracker, state, features, visible)
+    window, window_visible = _push(
+        tracker,
+        state.frames,
+        state.features,
+        state.visible,
+        state.last_features,
+        state.last_visible,
+        features,
+        visible,
+    )
     # 3. the LLT, last frame
-    labels = tracker.apply_fn(tracker.params, window[None], window_visible[None], last_only=True)[0, -1]
+    model_imu = {}
+    imu_window = imu_window_valid = None
+    if tracker.imu and tracker.model_imu:
+        imu_window, imu_window_valid = _push(
+            tracker,
+            state.frames,
+            state.imu_window[:, None],
+            state.imu_window_valid[:, None],
+            state.last_imu[None],
+            state.last_imu_valid[None],
+            imu.summary[None],
+            imu.valid[None],
+        )
+        imu_window, imu_window_valid = imu_window[:, 0], imu_window_valid[:, 0]
+        model_imu = {"imu": imu_window[None], "imu_valid": imu_window_valid[None]}
+    labels = tracker.apply_fn(
+        tracker.params, window[None], window_visible[None], last_only=True, **model_imu
+    )[0, -1]
     omega = labels[2] * tracker.model_fps
+    imu_offset = None
+    if tracker.imu:
+        yaw, omega, imu_offset = _imu_heading(tracker, imu, yaw, state.imu_offset, omega)
     # 4, 5. trunk, feet, legs
     T_world_waist = _trunk(tracker, position, yaw, normal)
     extrapolation, targets, q = _legs(tracker, state.extrapolation, state.q, T_camera_foot, visible, time)
@@ -417,6 +560,12 @@ def _step(tracker: Tracker, state: TrackerState, markers, marker_visible, floor_
         q=q,
         last_features=features,
         last_visible=visible,
+        imu=imu_state,
+        imu_offset=imu_offset,
+        imu_window=imu_window,
+        imu_window_valid=imu_window_valid,
+        last_imu=None if imu_window is None else imu.summary,
+        last_imu_valid=None if imu_window is None else imu.valid,
     )
     out = TrackerFrame(
         time=time,
@@ -428,6 +577,7 @@ def _step(tracker: Tracker, state: TrackerState, markers, marker_visible, floor_
         q=q,
         fit_kind=fit_kind,
         marker_visible=jnp.asarray(marker_visible, bool),
+        imu_valid=None if imu is None else imu.valid,
     )
     return new_state, out
 
@@ -442,14 +592,42 @@ def tracker_step(
     marker_visible: ArrayLike,
     floor_normal_camera: ArrayLike,
     time: ArrayLike,
+    imu_samples: ArrayLike | None = None,
+    imu_mask: ArrayLike | None = None,
 ) -> tuple[TrackerState, TrackerFrame]:
     """One frame: markers (2, 3, 3) in the camera frame, their visibility (2, 3), the floor normal (3,)
-    in the camera frame (NaN when unknown: the mount's is used) and the timestamp (seconds).
+    in the camera frame (NaN when unknown: the mount's is used) and the timestamp (seconds); for a
+    tracker with IMU, the frame's IMU samples (`MAX_IMU_SAMPLES`, 8) and their mask (`llt_jax._imu.ImuPacker`
+    packs them; None: no sample this frame).
 
     Returns the new state and this frame's `TrackerFrame`. Jitted; the shapes never change, so it
     compiles once per `Tracker`.
     """
-    return _step_jit(tracker, state, *_canonical(markers, marker_visible, floor_normal_camera, time))
+    return _step_jit(
+        tracker,
+        state,
+        *_canonical(markers, marker_visible, floor_normal_camera, time),
+        *_imu_arguments(tracker, imu_samples, imu_mask),
+    )
+
+
+def _imu_arguments(tracker: Tracker, samples, mask) -> tuple:
+    """The step's IMU arguments: none for a tracker without IMU; an empty array where none came."""
+    if not tracker.imu:
+        return ()
+    if samples is None:
+        return np.zeros((MAX_IMU_SAMPLES, 8), np.float32), np.zeros(MAX_IMU_SAMPLES, bool)
+    samples, mask = np.asarray(samples, np.float32), np.asarray(mask, bool)
+    if samples.shape != (MAX_IMU_SAMPLES, 8) or mask.shape != (MAX_IMU_SAMPLES,):
+        raise ValueError(
+            f"imu_samples must be ({MAX_IMU_SAMPLES}, 8) and imu_mask ({MAX_IMU_SAMPLES},) (ImuPacker.pack); "
+            f"got {samples.shape} and {mask.shape}"
+        )
+    if mask.any() and not mask[: int(mask.sum())].all():
+        raise ValueError(
+            "imu_mask must mark the first rows (the samples in use come first, as ImuPacker packs)"
+        )
+    return samples, mask
 
 
 def _canonical(markers, marker_visible, floor_normal_camera, time):
@@ -465,188 +643,3 @@ def _canonical(markers, marker_visible, floor_normal_camera, time):
         fixed(floor_normal_camera, np.float32),
         fixed(time, np.float32),
     )
-
-
-@functools.partial(jax.jit, static_argnames=("chunk", "legs"))
-def _batch(tracker: Tracker, markers, marker_visible, normals, times, chunk: int, legs: bool = True):
-    n, T = tracker.window, markers.shape[0]
-    normal = _safe_normal(tracker, normals)
-    features, visible, fit_kind, T_camera_foot = _features(tracker, markers, marker_visible, normal)
-    # The window slots at the model's rate, and the last slot of each frame's window.
-    if tracker.upsample == tracker.downsample:
-        slots, slots_visible, ends = features, visible, jnp.arange(T)
-    else:  # every frame's slots, written at their global slot index
-        p, q = tracker.upsample, tracker.downsample
-        i = jnp.arange(T)
-        first, count = _frame_slots(tracker, i)
-        prev = jnp.concatenate([jnp.zeros((1, 2, N_FEATURES), features.dtype), features[:-1]], 0)
-        prev_visible = jnp.concatenate([jnp.zeros((1, 2), bool), visible[:-1]], 0)
-        cand, cand_visible = jax.vmap(functools.partial(_slot_features, tracker))(
-            first, i, prev, prev_visible, features, visible
-        )
-        M = (p * (T - 1)) // q + 1
-        k = jnp.arange(tracker.max_slots)
-        index = jnp.where(k[None] < count[:, None], first[:, None] + k[None], M)  # M: not used, dropped
-        slots = jnp.zeros((M, 2, N_FEATURES), features.dtype).at[index].set(cand, mode="drop")
-        slots_visible = jnp.zeros((M, 2), bool).at[index].set(cand_visible, mode="drop")
-        ends = (p * i) // q
-    # The LLT on every frame's window (N - 1 invisible slots before the first, as the stream starts).
-    padded = jnp.concatenate([jnp.zeros((n - 1, 2, N_FEATURES), features.dtype), slots], 0)
-    padded_visible = jnp.concatenate([jnp.zeros((n - 1, 2), bool), slots_visible], 0)
-    offsets = jnp.arange(n)
-
-    def last(end):
-        idx = end + offsets
-        return tracker.apply_fn(tracker.params, padded[idx][None], padded_visible[idx][None], last_only=True)[
-            0, -1
-        ]
-
-    labels = jax.lax.map(last, ends, batch_size=chunk)
-    omega = labels[:, 2] * tracker.model_fps
-    # Integration with the real time steps: frame t moves by frame t-1's estimate over tau_t - tau_{t-1}.
-    dt = jnp.maximum(times[1:] - times[:-1], 0.0)
-    position, yaw = integrate_labels(jnp.stack([labels[:-1, 0], labels[:-1, 1], dt * omega[:-1]], -1), dt)
-    T_world_waist = _trunk(tracker, position, yaw, normal)
-
-    def body(carry, x):
-        extrapolation, q = carry
-        T_cf, vis, t = x
-        extrapolation, targets, q = _legs(tracker, extrapolation, q, T_cf, vis, t)
-        return (extrapolation, q), (targets, q)
-
-    start = init_state(tracker)
-    if legs:
-        _, (targets, q) = jax.lax.scan(body, (start.extrapolation, start.q), (T_camera_foot, visible, times))
-    else:  # the trunk only (evaluation): the neutral stance, no IK
-        targets = jnp.broadcast_to(tracker.Ts_neutral, (T, 2, 4, 4))
-        q = jnp.broadcast_to(start.q, (T, *start.q.shape))
-    return TrackerFrame(
-        time=times,
-        labels=labels,
-        angular_speed=omega,
-        T_world_waist=T_world_waist,
-        Ts_waist_foot=targets,
-        Ts_world_foot=T_world_waist[:, None] @ kin.foot_poses(tracker.skeleton, q),
-        q=q,
-        fit_kind=fit_kind,
-        marker_visible=marker_visible,
-    )
-
-
-def track_batch(
-    tracker: Tracker,
-    markers: ArrayLike,
-    marker_visible: ArrayLike,
-    floor_normal_camera: ArrayLike,
-    timestamps: ArrayLike,
-    *,
-    chunk: int = 256,
-    legs: bool = True,
-) -> TrackerFrame:
-    """A whole recording at once (offline): (T, 2, 3, 3), (T, 2, 3), (T, 3) or (3,), (T,) -> `TrackerFrame`
-    with a leading time axis, equal to stepping `tracker_step` through the frames.
-
-    `chunk` windows go through the LLT together (memory: chunk x N x 2 x 9 floats). `legs=False` skips
-    the feet and the leg IK (the neutral stance is returned): the trunk only, as evaluation needs."""
-    markers, marker_visible, normals = _check_frame(markers, marker_visible, floor_normal_camera)
-    if markers.ndim != 4:
-        raise ValueError(f"markers must be (T, 2, 3, 3) for a batch, got {markers.shape}")
-    T = markers.shape[0]
-    normals = jnp.broadcast_to(normals, (T, 3))
-    times = np.asarray(timestamps, np.float64)
-    if times.shape != (T,):
-        raise ValueError(f"timestamps must be ({T},), got {times.shape}")
-    if T and np.any(np.diff(times) < 0):
-        bad = int(np.flatnonzero(np.diff(times) < 0)[0]) + 1
-        raise ValueError(f"timestamps go backwards at frame {bad} ({times[bad - 1]} -> {times[bad]} s)")
-    return _batch(
-        tracker, markers, marker_visible, normals, jnp.asarray(times - times[0], jnp.float32), chunk, legs
-    )
-
-
-def _constant_step(tracker: Tracker) -> Callable:
-    """The step jitted with the tracker's arrays as constants rather than arguments (XLA folds their
-    layouts, which lowers the per-frame latency at batch 1; benchmarks/realtime.py measures it), one per
-    `Tracker` object, kept on the object: every `StreamingTracker` of one tracker shares the compiled
-    program (a second one compiled it again: a frozen frame of seconds in a live stream), and it goes
-    with the tracker when that is collected."""
-    step = tracker.__dict__.get("_constant_step")
-    if step is None:
-        step = jax.jit(functools.partial(_step, tracker))
-        object.__setattr__(tracker, "_constant_step", step)  # a cache, not a field of the pytree
-    return step
-
-
-class StreamingTracker:
-    """A convenience around `tracker_step` for live use: holds the state, takes timestamps in any epoch
-    (float64 on the host; the jitted step sees seconds since the first frame, float32-safe) and runs the
-    OpenCV front end (`llt_jax.vision`, loaded on the first `push_frame`) for raw RGB-D frames.
-
-        stream = StreamingTracker(make_tracker(template, T_waist_camera, fps=30))
-        for frame in source:                 # llt_jax.recording.FrameSource
-            out = stream.push_frame(frame)   # TrackerFrame (JAX arrays), None for a late frame
-    """
-
-    def __init__(self, tracker: Tracker, vision_config: Any = None):
-        self.tracker = tracker
-        self.state = init_state(tracker)
-        self._step = _constant_step(tracker)
-        self._template = np.asarray(tracker.template)  # for the front end's checks, copied once
-        self.origin: float | None = None
-        self.last_time: float | None = None  # seconds since `origin`, float64 on the host
-        self.dropped = 0
-        self._vision_config = vision_config
-        self._vision_state = None
-        self.last_detection = None
-
-    @property
-    def vision_config(self):
-        """The front end's `vision.DetectorConfig` (its defaults unless given)."""
-        if self._vision_config is None:
-            from . import vision
-
-            self._vision_config = vision.DetectorConfig()
-        return self._vision_config
-
-    @property
-    def vision_state(self):
-        """The front end's `vision.DetectorState`, carried from frame to frame."""
-        if self._vision_state is None:
-            from . import vision
-
-            self._vision_state = vision.DetectorState.initial()
-        return self._vision_state
-
-    @vision_state.setter
-    def vision_state(self, state) -> None:
-        self._vision_state = state
-
-    def push_markers(
-        self, markers, marker_visible, floor_normal_camera, timestamp: float
-    ) -> TrackerFrame | None:
-        """One frame of markers (2, 3, 3), visibility (2, 3), floor normal (3,) and its timestamp.
-
-        Returns the frame's `TrackerFrame` (JAX arrays), or None for a frame whose timestamp is earlier
-        than the last one's (it is dropped and counted in `dropped`; an equal timestamp is a zero step)."""
-        timestamp = float(timestamp)
-        if self.origin is None:
-            self.origin = timestamp
-        t = timestamp - self.origin
-        if self.last_time is not None and t < self.last_time:
-            self.dropped += 1
-            return None
-        self.last_time = t
-        self.state, out = self._step(self.state, *_canonical(markers, marker_visible, floor_normal_camera, t))
-        return out
-
-    def push_frame(self, frame) -> TrackerFrame | None:
-        """One RGB-D `Frame`: the vision front end (markers and the floor normal it used, NaN while none is
-        known: then the step takes the mount's), then `push_markers`. An unusable frame counts as a frame
-        with no markers seen (the trunk coasts, the feet are extrapolated)."""
-        from . import vision
-
-        det, self.vision_state = vision.track_frame(
-            frame, self.vision_state, self.vision_config, self._template
-        )
-        self.last_detection = det
-        return self.push_markers(det.markers, det.marker_visible, det.floor_normal_camera, frame.timestamp)

@@ -63,7 +63,7 @@ def test_invalid_frames_are_not_counted():
 
 
 def test_trajectory_of_a_constant_speed_bias():
-    labels, _, dt = _straight(500)  # 20 s at 1 m/s
+    labels, _, dt = _straight(501)  # 20 s at 1 m/s to the last frame (whose own label is never used)
     pred = labels * np.array([1.05, 1.0, 1.0])
     t = trajectory_metrics(pred, labels, dt)
     np.testing.assert_allclose(t["distance_m"], 20.0)

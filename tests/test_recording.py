@@ -155,9 +155,11 @@ def test_missing_or_bad_intrinsics_and_keys(tmp_path):
         open_recording(tmp_path / "nope.npz")
 
 
-def _write_realsense(rs, path, colour, depth, t_ms):
+def _write_realsense(rs, path, colour, depth, t_ms, motion=None):
     """A recording written the way the RealSense SDK writes one: a software device with a depth and a
-    colour sensor, and librealsense's recorder on it."""
+    colour sensor, and librealsense's recorder on it. `motion`: {"gyro": (t_ms (K,), xyz (K, 3)),
+    "accel": ...} adds a motion module with both streams (a D435i's), its samples sent in time order
+    among the video frames as a camera sends them."""
     n, h, w = depth.shape
     dev = rs.software_device()
     sensors, profiles = [], []
@@ -183,13 +185,43 @@ def _write_realsense(rs, path, colour, depth, t_ms):
         profiles.append(sensor.add_video_stream(vs))
         sensors.append(sensor)
     sensors[0].add_read_only_option(rs.option.depth_units, 0.001)
+    motion_sensor, motion_profiles = None, {}
+    if motion is not None:
+        motion_sensor = dev.add_sensor("Motion Module")
+        for uid, (name, stream, fps) in enumerate(
+            [("gyro", rs.stream.gyro, 200), ("accel", rs.stream.accel, 250)]
+        ):
+            ms = rs.motion_stream()
+            ms.type, ms.index, ms.uid, ms.fps, ms.fmt = stream, 0, 2 + uid, fps, rs.format.motion_xyz32f
+            mi = rs.motion_device_intrinsic()
+            mi.data, mi.noise_variances, mi.bias_variances = (
+                [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]],
+                [0] * 3,
+                [0] * 3,
+            )
+            ms.intrinsics = mi
+            motion_profiles[name] = motion_sensor.add_motion_stream(ms)
     dev.create_matcher(rs.matchers.default)
     recorder = rs.recorder(str(path), dev)
     queue = rs.frame_queue(64)
     for sensor, profile in zip(sensors, profiles, strict=True):
         sensor.open(profile)
         sensor.start(queue)
-    for i in range(n):
+    if motion_sensor is not None:
+        motion_sensor.open(list(motion_profiles.values()))
+        motion_sensor.start(queue)
+    events = [(t, 0, i) for i, t in enumerate(t_ms)]  # video frames, and motion samples in time order
+    for name, (times, _) in (motion or {}).items():
+        events += [(t, 1 if name == "gyro" else 2, j) for j, t in enumerate(times)]
+    for t, kind, i in sorted(events):
+        if kind:
+            name = "gyro" if kind == 1 else "accel"
+            f, v = rs.software_motion_frame(), rs.vector()
+            v.x, v.y, v.z = map(float, motion[name][1][i])
+            f.data, f.timestamp, f.domain, f.frame_number = v, float(t), rs.timestamp_domain.hardware_clock, i
+            f.profile = motion_profiles[name].as_motion_stream_profile()
+            motion_sensor.on_motion_frame(f)
+            continue
         for sensor, profile, pixels, bpp in zip(
             sensors, profiles, (depth[i], colour[i]), (2, 3), strict=True
         ):
@@ -200,10 +232,23 @@ def _write_realsense(rs, path, colour, depth, t_ms):
             sensor.on_video_frame(f)
         time.sleep(0.02)  # the recorder writes on the SDK's threads; on a busy machine it can fall behind
     time.sleep(0.3)  # frames reach the recorder on the SDK's own threads: let them land before stopping
-    for sensor in sensors:
+    for sensor in sensors + ([motion_sensor] if motion_sensor is not None else []):
         sensor.stop()
         sensor.close()
     del recorder  # the recorder writes its file when released
+
+
+def _write_realsense_file(rs, tmp_path, name, *args, **kwargs):
+    """`_write_realsense` to `name`.bag, or `name`.db3 where librealsense (>= 2.58) writes ROS2 bags only."""
+    path = tmp_path / f"{name}.bag"
+    try:
+        _write_realsense(rs, path, *args, **kwargs)
+    except RuntimeError as err:
+        if ".db3" not in str(err):
+            raise
+        path = tmp_path / f"{name}.db3"
+        _write_realsense(rs, path, *args, **kwargs)
+    return path
 
 
 def _realsense_or_skip():
@@ -227,18 +272,13 @@ def test_realsense_recording(tmp_path):
     colour, depth, _ = _frames(n=n, h=h, w=w)
     depth[:] = (1000 + 10 * np.arange(n))[:, None, None]  # each frame's depth names it
     t_ms = 1000.0 + np.arange(n) * 1000 / 30
-    path = tmp_path / "rec.bag"
-    try:
-        _write_realsense(rs, path, colour, depth, t_ms)
-    except RuntimeError as err:  # librealsense >= 2.58 writes ROS2 bags only (.db3)
-        if ".db3" not in str(err):
-            raise
-        path = tmp_path / "rec.db3"
-        _write_realsense(rs, path, colour, depth, t_ms)
+    path = _write_realsense_file(rs, tmp_path, "rec", colour, depth, t_ms)
     with open_recording(path) as src:
         assert src.image_size == (w, h)
         np.testing.assert_allclose(src.intrinsics, K)
+        assert src.T_camera_imu is None  # no motion streams: no IMU
         frames = list(src)
+    assert all(f.imu is None for f in frames)
     assert len(frames) >= n - 1, len(frames)  # the recorder may miss one frame on a loaded machine
     for f in frames:
         assert f.usable, f.problem

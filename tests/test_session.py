@@ -52,7 +52,7 @@ def _write_raw(path, arrays):
             lambda a: a.update(marker_visible=a["marker_visible"].astype(np.int8)),
             "key 'marker_visible' has dtype",
         ),
-        (lambda a: a.update(format_version=np.asarray(2, np.int32)), "key 'format_version'"),
+        (lambda a: a.update(format_version=np.asarray(3, np.int32)), "key 'format_version'"),
         (lambda a: a.update(labels=a["labels"][:-1]), "key 'labels' has shape"),
         (lambda a: a.update(label_heading=np.asarray("wobbly")), "key 'label_heading'"),
         (lambda a: a.update(segment=a["segment"] + np.int8(7)), "key 'segment'"),

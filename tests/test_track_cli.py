@@ -205,12 +205,14 @@ def test_quick_demo_writes_the_report(tmp_path, capsys):
     assert main(["demo", "--quick", "--out", str(tmp_path), "--workers", "2"]) == 0
     assert "report:" in capsys.readouterr().out
     figures = json.loads((tmp_path / "demo.json").read_text())
-    assert figures["frames"] == sum(round(seconds * 30) for _, seconds, _, _ in QUICK_PLAN)
+    # the plan after 2 s of standing still (the IMU's bias is estimated there)
+    assert figures["frames"] == 60 + sum(round(seconds * 30) for _, seconds, _, _ in QUICK_PLAN)
+    assert figures["evaluation"]["imu"] is True and figures["evaluation_vision"]["imu"] is False
     assert figures["vision"]["correct_identity"] > 0.95
     for name in ("report.html", "report.md", "track.mp4", "keyframes.png", "avatar.bvh"):
         assert (tmp_path / name).is_file(), name
     md = (tmp_path / "report.md").read_text()
-    assert "| straight |" in md and "(0.0288)" in md
+    assert "| straight |" in md and "(0.0288)" in md and "vision only / **vision + IMU**" in md
     html = (tmp_path / "report.html").read_text()
     assert "<table>" in html and 'src="keyframes.png"' in html
 

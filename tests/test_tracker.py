@@ -77,7 +77,7 @@ def test_stream_equals_batch_and_compiles_once(session, tracker):
     from training.learn.evaluate import predict_session, session_dt
 
     apply_fn, params, config = L.load_model()
-    offline = predict_session(apply_fn, params, config, session)
+    offline = predict_session(apply_fn, params, config, session, imu=False)  # the vision-only tracker
     np.testing.assert_allclose(offline[:, :2], batch.labels[:, :2], atol=1e-6)
     np.testing.assert_allclose(
         offline[:, 2], np.asarray(batch.angular_speed) * session_dt(session), atol=1e-6

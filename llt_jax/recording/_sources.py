@@ -1,10 +1,11 @@
 """The readers of recordings on disk or in memory, and `open_recording`, which picks one for a path.
 
 - `FolderSource`: a folder with `intrinsics.json`, `timestamps.txt`, `colour/NNNNNN.png|jpg` and
-  `depth/NNNNNN.png` (16-bit), optionally `floor_normal_camera.npy` (T, 3) and `ground_truth.npz`;
+  `depth/NNNNNN.png` (16-bit), optionally `floor_normal_camera.npy` (T, 3), `ground_truth.npz` and
+  `imu.npz` (`imu_time`, `gyro`, `accel`, `T_camera_imu`);
 - `NpzSource`: one `.npz` with `colour` (T, H, W, 3), `depth` (T, H, W), `timestamps` (T,), `intrinsics`
-  (4,), `depth_scale`;
-- `ArraySource`: arrays already in memory (what the renderer returns);
+  (4,), `depth_scale`, optionally the same four IMU keys;
+- `ArraySource`: arrays already in memory (what the renderer returns), IMU arrays as keywords;
 - a RealSense `.bag` / `.db3` goes to `RealSenseBagSource` (`_realsense`, loads pyrealsense2 on open).
 
 What makes a whole recording unreadable (no intrinsics, no timestamps, a file that is not a recording)
@@ -16,19 +17,21 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+import zipfile
 from collections.abc import Iterator, Mapping
 
 import cv2
 import numpy as np
 
 from .._camera import check_intrinsics
-from ._frame import Frame, FrameSource, SourceBase, latest
+from ._frame import IMU_KEYS, Frame, FrameSource, SourceBase, check_imu, latest
 from ._realsense import RealSenseBagSource
 
 INTRINSICS_FILE = "intrinsics.json"
 TIMESTAMPS_FILE = "timestamps.txt"
 FLOOR_NORMAL_FILE = "floor_normal_camera.npy"
 GROUND_TRUTH_FILE = "ground_truth.npz"
+IMU_FILE = "imu.npz"
 _COLOUR_EXTS = (".png", ".jpg", ".jpeg")
 
 
@@ -40,10 +43,17 @@ class _InMemory(SourceBase):
 
     def __iter__(self) -> Iterator[Frame]:
         previous = None
+        imu = self._imu_per_frame(self.timestamps)
         for i, t in enumerate(self.timestamps):
-            frame = self._frame(i, t, self.colour[i], self.depth[i], previous)
+            frame = self._frame(i, t, self.colour[i], self.depth[i], previous, imu=imu[i])
             previous = latest(previous, frame.timestamp)
             yield frame
+
+
+def _read_imu(source: SourceBase, arrays: Mapping[str, np.ndarray], where: str) -> None:
+    """Set `source.imu` and `source.T_camera_imu` from the IMU keys of `arrays`, where it has any."""
+    if any(k in arrays for k in IMU_KEYS):
+        source.imu, source.T_camera_imu = check_imu(*(arrays.get(k) for k in IMU_KEYS), where)
 
 
 class FolderSource(SourceBase):
@@ -81,6 +91,16 @@ class FolderSource(SourceBase):
         if gt_path.is_file():
             with np.load(gt_path, allow_pickle=False) as z:
                 self.ground_truth = {k: z[k] for k in z.files}
+        imu_path = self.path / IMU_FILE
+        if imu_path.is_file():
+            try:
+                with np.load(imu_path, allow_pickle=False) as z:
+                    arrays = {k: z[k] for k in z.files}
+            except (ValueError, OSError, zipfile.BadZipFile) as err:
+                raise ValueError(f"{imu_path}: not a readable .npz of IMU samples: {err}") from err
+            if not any(k in arrays for k in IMU_KEYS):
+                raise ValueError(f"{imu_path}: no IMU keys {IMU_KEYS} (it has {sorted(arrays)})")
+            _read_imu(self, arrays, str(imu_path))
 
     def __len__(self) -> int:
         return len(self.timestamps)
@@ -95,11 +115,12 @@ class FolderSource(SourceBase):
 
     def __iter__(self) -> Iterator[Frame]:
         previous = None
+        imu = self._imu_per_frame(self.timestamps)
         for i, t in enumerate(self.timestamps):
             bgr = self._read("colour", i, cv2.IMREAD_COLOR)
             colour = None if bgr is None else cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
             depth = self._read("depth", i, cv2.IMREAD_UNCHANGED)
-            frame = self._frame(i, t, colour, depth, previous)
+            frame = self._frame(i, t, colour, depth, previous, imu=imu[i])
             previous = latest(previous, frame.timestamp)
             yield frame
 
@@ -111,8 +132,6 @@ class NpzSource(_InMemory):
         self.path = pathlib.Path(path)
         if not self.path.is_file():
             raise FileNotFoundError(f"{self.path}: recording not found")
-        import zipfile
-
         if not zipfile.is_zipfile(self.path):
             raise ValueError(f"{self.path}: not a .npz recording (not a zip archive)")
         try:
@@ -134,6 +153,7 @@ class NpzSource(_InMemory):
                 self.floor_normals = z["floor_normal_camera"].astype(np.float32)
             gt = {k[3:]: z[k] for k in z.files if k.startswith("gt.")}
             self.ground_truth = gt or None
+            _read_imu(self, {k: z[k] for k in IMU_KEYS if k in z.files}, str(self.path))
         if self.colour.ndim != 4 or self.depth.ndim != 3:
             raise ValueError(
                 f"{self.path}: 'colour' must be (T, H, W, 3) and 'depth' (T, H, W), "
@@ -148,7 +168,8 @@ class NpzSource(_InMemory):
 
 
 class ArraySource(_InMemory):
-    """Frames held in memory (what the renderer returns; also handy in tests)."""
+    """Frames held in memory (what the renderer returns; also handy in tests). IMU: `imu_time` (K,),
+    `gyro`, `accel` (K, 3) and `T_camera_imu` (4, 4) together, or none of them."""
 
     def __init__(
         self,
@@ -160,6 +181,10 @@ class ArraySource(_InMemory):
         depth_scale: float = 0.001,
         floor_normal_camera: np.ndarray | None = None,
         ground_truth: Mapping[str, np.ndarray] | None = None,
+        imu_time: np.ndarray | None = None,
+        gyro: np.ndarray | None = None,
+        accel: np.ndarray | None = None,
+        T_camera_imu: np.ndarray | None = None,
     ):
         self.colour, self.depth = colour, depth
         self.timestamps = np.asarray(timestamps, np.float64).reshape(-1)
@@ -170,6 +195,8 @@ class ArraySource(_InMemory):
         )
         self.ground_truth = ground_truth
         self.image_size = (int(colour.shape[2]), int(colour.shape[1]))
+        given = dict(imu_time=imu_time, gyro=gyro, accel=accel, T_camera_imu=T_camera_imu)
+        _read_imu(self, {k: v for k, v in given.items() if v is not None}, "ArraySource")
 
 
 def open_recording(path: str | os.PathLike) -> FrameSource:

@@ -3,7 +3,8 @@
 Either format `_sources` reads: a folder (PNG or JPEG colour, 16-bit PNG depth) or one `.npz`. Writes
 are atomic: a temporary folder or file beside the target, then a rename, so an interrupted write leaves
 no partial recording. colour (H, W, 3) uint8 RGB, depth (H, W) uint16 in units of `depth_scale` metres,
-optional floor normals (3,) per frame and ground-truth arrays.
+optional floor normals (3,) per frame, ground-truth arrays and IMU samples (`imu_time`, `gyro`, `accel`
+with `T_camera_imu`: `imu.npz` in a folder, the same keys in a `.npz`).
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ import cv2
 import numpy as np
 
 from .._camera import check_intrinsics
-from ._sources import FLOOR_NORMAL_FILE, GROUND_TRUTH_FILE, INTRINSICS_FILE, TIMESTAMPS_FILE
+from ._frame import ImuSamples, check_imu
+from ._sources import FLOOR_NORMAL_FILE, GROUND_TRUTH_FILE, IMU_FILE, INTRINSICS_FILE, TIMESTAMPS_FILE
 
 
 class RecordingWriter:
@@ -29,6 +31,10 @@ class RecordingWriter:
     A path ending with `.npz` gives the single-file format (frames are held in memory until the end);
     any other path a folder (frames go to disk as they come). colour (H, W, 3) uint8 RGB, depth (H, W)
     uint16 in units of `depth_scale` metres. `colour_format` (folder only): ".png" (lossless) or ".jpg".
+
+    IMU: give `T_camera_imu` (4, 4) and the recording has one; its samples come with `add_imu` (chunks in
+    time order) or with each frame (`add(..., imu=frame.imu)`), and are written at `close()` (K = 0 when
+    none came).
     """
 
     def __init__(
@@ -39,9 +45,15 @@ class RecordingWriter:
         *,
         depth_scale: float = 0.001,
         colour_format: str = ".png",
+        T_camera_imu: np.ndarray | None = None,
     ):
         self.path = pathlib.Path(path)
         self.intrinsics = check_intrinsics(intrinsics, f"{self.path}: intrinsics")
+        self.T_camera_imu = None
+        if T_camera_imu is not None:
+            empty = np.zeros((0, 3), np.float32)
+            self.T_camera_imu = check_imu(np.zeros(0), empty, empty, T_camera_imu, str(self.path))[1]
+        self._imu: list[ImuSamples] = []
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.depth_scale = float(depth_scale)
         if colour_format not in (".png", ".jpg"):
@@ -73,7 +85,9 @@ class RecordingWriter:
         depth: np.ndarray,
         timestamp: float,
         floor_normal_camera: np.ndarray | None = None,
+        imu: ImuSamples | None = None,
     ) -> None:
+        """One frame; `imu`: the IMU samples that came with it (e.g. `Frame.imu`), see `add_imu`."""
         w, h = self.image_size
         i = len(self.timestamps)
         if colour.dtype != np.uint8 or colour.shape != (h, w, 3):
@@ -86,6 +100,8 @@ class RecordingWriter:
             )
         if (floor_normal_camera is None) != (not self.normals) and i > 0:
             raise ValueError(f"{self.path}: frame {i}: give floor_normal_camera for every frame or for none")
+        if imu is not None:
+            self.add_imu(imu.time, imu.gyro, imu.accel)
         self.timestamps.append(float(timestamp))
         if floor_normal_camera is not None:
             self.normals.append(np.asarray(floor_normal_camera, np.float32).reshape(3))
@@ -100,6 +116,29 @@ class RecordingWriter:
             ok &= cv2.imwrite(str(self._tmp / "depth" / f"{i:06d}.png"), depth)
             if not ok:
                 raise OSError(f"{self.path}: frame {i} could not be written")
+
+    def add_imu(self, imu_time: np.ndarray, gyro: np.ndarray, accel: np.ndarray) -> None:
+        """Append IMU samples (K,) seconds, (K, 3) rad/s, (K, 3) m/s^2; chunks in time order."""
+        if self.T_camera_imu is None:
+            raise ValueError(f"{self.path}: IMU samples need the writer's T_camera_imu (the IMU's pose)")
+        imu, _ = check_imu(imu_time, gyro, accel, self.T_camera_imu, str(self.path))
+        last = next((c.time[-1] for c in reversed(self._imu) if len(c.time)), None)
+        if last is not None and len(imu.time) and imu.time[0] < last:
+            raise ValueError(
+                f"{self.path}: key 'imu_time' goes backwards: a chunk starts at {imu.time[0]:.6f} s, "
+                f"before the last sample written ({last:.6f} s)"
+            )
+        self._imu.append(imu)
+
+    def _imu_arrays(self) -> dict[str, np.ndarray]:
+        if self.T_camera_imu is None:
+            return {}
+        return {
+            "imu_time": np.concatenate([np.zeros(0)] + [c.time for c in self._imu]),
+            "gyro": np.concatenate([np.zeros((0, 3), np.float32)] + [c.gyro for c in self._imu]),
+            "accel": np.concatenate([np.zeros((0, 3), np.float32)] + [c.accel for c in self._imu]),
+            "T_camera_imu": np.asarray(self.T_camera_imu),
+        }
 
     def close(self, ground_truth: Mapping[str, np.ndarray] | None = None) -> pathlib.Path:
         """Finish the recording (with optional ground truth arrays) and move it into place."""
@@ -120,6 +159,7 @@ class RecordingWriter:
                 if self.normals:
                     arrays["floor_normal_camera"] = np.stack(self.normals)
                 arrays.update({f"gt.{k}": v for k, v in gt.items()})
+                arrays.update(self._imu_arrays())
                 tmp = self._tmp / "recording.npz"
                 with open(tmp, "wb") as f:
                     np.savez_compressed(f, **arrays)
@@ -130,11 +170,14 @@ class RecordingWriter:
                 meta = {"fx": float(k[0]), "fy": float(k[1]), "cx": float(k[2]), "cy": float(k[3])}
                 meta.update(width=self.image_size[0], height=self.image_size[1], depth_scale=self.depth_scale)
                 (self._tmp / INTRINSICS_FILE).write_text(json.dumps(meta, indent=2) + "\n")
-                np.savetxt(self._tmp / TIMESTAMPS_FILE, ts, fmt="%.9f")
+                # repr: the exact float64 back, so an IMU sample at a frame's time stays that frame's
+                (self._tmp / TIMESTAMPS_FILE).write_text("".join(f"{t!r}\n" for t in ts.tolist()))
                 if self.normals:
                     np.save(self._tmp / FLOOR_NORMAL_FILE, np.stack(self.normals))
                 if gt:
                     np.savez_compressed(self._tmp / GROUND_TRUTH_FILE, **gt)
+                if self.T_camera_imu is not None:
+                    np.savez_compressed(self._tmp / IMU_FILE, **self._imu_arrays())
                 _replace_dir(self._tmp, self.path)
         except BaseException:
             self.abort()
@@ -174,9 +217,14 @@ def write_recording(
     floor_normal_camera: np.ndarray | None = None,
     ground_truth: Mapping[str, np.ndarray] | None = None,
     colour_format: str = ".png",
+    imu_time: np.ndarray | None = None,
+    gyro: np.ndarray | None = None,
+    accel: np.ndarray | None = None,
+    T_camera_imu: np.ndarray | None = None,
 ) -> pathlib.Path:
     """Write a whole recording at once (see `RecordingWriter`): colour (T, H, W, 3) uint8 RGB, depth
-    (T, H, W) uint16, timestamps (T,) seconds, optional floor normals (T, 3) and ground truth."""
+    (T, H, W) uint16, timestamps (T,) seconds, optional floor normals (T, 3), ground truth and IMU
+    (`imu_time` (K,), `gyro`, `accel` (K, 3) and `T_camera_imu` (4, 4): all four or none)."""
     colour, depth = np.asarray(colour), np.asarray(depth)
     timestamps = np.asarray(timestamps, np.float64)
     if colour.ndim != 4 or depth.ndim != 3:
@@ -187,13 +235,19 @@ def write_recording(
         raise ValueError(
             f"write_recording: {len(colour)} colour, {len(depth)} depth frames and {len(timestamps)} timestamps"
         )
+    imu = None
+    if any(v is not None for v in (imu_time, gyro, accel, T_camera_imu)):
+        imu, T_camera_imu = check_imu(imu_time, gyro, accel, T_camera_imu, f"write_recording({path})")
     with RecordingWriter(
         path,
         intrinsics,
         (colour.shape[2], colour.shape[1]),
         depth_scale=depth_scale,
         colour_format=colour_format,
+        T_camera_imu=T_camera_imu,
     ) as writer:
+        if imu is not None:
+            writer.add_imu(imu.time, imu.gyro, imu.accel)
         for i in range(len(colour)):
             writer.add(
                 colour[i],

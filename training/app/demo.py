@@ -1,10 +1,11 @@
 """`llt demo`: the whole system on a simulated walk, from rendered RGB-D frames to the avatar, with a report.
 
-Steps (each timed): simulate a scripted walk (stand, straight, left turn, straight, right turn, straight,
-stand; `training.sim.commands.DEMO_PLAN`), render the waist camera's RGB-D frames (two processes), track the
-markers with the OpenCV front end, run the tracker (rigid fits -> LLT -> integrated trunk -> leg IK), measure
-the per-frame step latency, and write the video, plots and `report.html` / `report.md` with the figures next
-to the paper's.
+Steps (each timed): simulate a scripted walk (2 s standing still, then stand, straight, left turn, straight,
+right turn, straight, stand; `training.sim.commands.DEMO_PLAN`) with the camera's D435i IMU, render the waist
+camera's RGB-D frames (two processes), track the markers with the OpenCV front end, run the tracker (rigid
+fits -> LLT -> integrated trunk -> leg IK) twice, from vision only (the default model) and with IMU fusion
+(the IMU model), measure the per-frame step latency of both, and write the video (of the fused run),
+plots and `report.html` / `report.md` with both columns next to the paper's figures.
 """
 
 from __future__ import annotations
@@ -77,7 +78,11 @@ def frame_latency(stream, frames, steps: int | None = None, warmup: int = 0) -> 
         )
         b = time.perf_counter()
         ts = frame.timestamp + period * (i // len(frames))
-        jax.device_get(stream.push_markers(det.markers, det.marker_visible, det.floor_normal_camera, ts))
+        fresh = i < len(frames) and stream.tracker.imu  # later loops: no fresh samples
+        imu = getattr(frame, "imu", None) if fresh else None
+        jax.device_get(
+            stream.push_markers(det.markers, det.marker_visible, det.floor_normal_camera, ts, imu=imu)
+        )
         c = time.perf_counter()
         if i >= warmup:
             vision_ms[i - warmup], step_ms[i - warmup] = 1e3 * (b - a), 1e3 * (c - b)
@@ -102,7 +107,7 @@ def run_demo(
     say = print if progress else (lambda *a, **k: None)
 
     t0 = time.perf_counter()
-    session = simulate_session(seed, 1.0, plan=QUICK_PLAN if quick else DEMO_PLAN)
+    session = simulate_session(seed, 1.0, plan=QUICK_PLAN if quick else DEMO_PLAN, standing_start=2.0)
     n, fps = len(session["timestamps"]), float(session["fps"])
     timings["simulate"] = time.perf_counter() - t0
     say(f"[1/5] simulated a {n / fps:.1f} s walk ({n} frames at {fps:g} fps) in {timings['simulate']:.1f} s")
@@ -119,6 +124,10 @@ def run_demo(
         session["timestamps"],
         session["intrinsics"],
         floor_normal_camera=session["floor_normal_camera"],
+        imu_time=session["imu_time"],
+        gyro=session["gyro"],
+        accel=session["accel"],
+        T_camera_imu=session["T_camera_imu"],
     )
     template, template_note = None, ""
     tracked = vision.track_recording(iter(source), vision.DetectorConfig())
@@ -150,23 +159,29 @@ def run_demo(
         floor_normal_camera=tracked.floor_normal_camera,
         template=template,
     )
-    model = L.load_model()
-    t0 = time.perf_counter()
-    tracker, result = track_mod.track_session(tracked_session, model)
-    timings["tracker"] = time.perf_counter() - t0
-    report = track_mod.evaluation(tracked_session, result)
+    runs: dict[str, Any] = {}
+    for name, imu in (("vision", False), ("imu", True)):
+        model = L.load_model(imu=imu)
+        t0 = time.perf_counter()
+        tracker, result = track_mod.track_session(tracked_session, model, imu=imu)
+        timings[f"tracker_{name}"] = time.perf_counter() - t0
+        report = track_mod.evaluation(tracked_session, result, imu=imu)
+        # per-frame latency of the streaming step, with and without the vision front end
+        vision_ms, step_ms = frame_latency(
+            L.StreamingTracker(tracker), list(source)[: min(150, n)], warmup=10
+        )
+        latency = {
+            "step_ms_p50_no_vision": float(np.median(step_ms)),
+            "vision_ms_p50": float(np.median(vision_ms)),
+            "step_ms_p50": float(np.median(np.add(step_ms, vision_ms))),
+            "step_ms_p99": float(np.percentile(np.add(step_ms, vision_ms), 99)),
+        }
+        runs[name] = (tracker, result, report, latency)
     say(
-        f"[4/5] ran the tracker over {n} frames in {timings['tracker']:.1f} s (batch version, compilation included)"
+        f"[4/5] ran the tracker over {n} frames from vision only in {timings['tracker_vision']:.1f} s and with "
+        f"IMU fusion in {timings['tracker_imu']:.1f} s (batch version, compilation included)"
     )
-
-    # per-frame latency of the streaming step, with and without the vision front end
-    vision_ms, step_ms = frame_latency(L.StreamingTracker(tracker), list(source)[: min(150, n)], warmup=10)
-    latency = {
-        "step_ms_p50_no_vision": float(np.median(step_ms)),
-        "vision_ms_p50": float(np.median(vision_ms)),
-        "step_ms_p50": float(np.median(np.add(step_ms, vision_ms))),
-        "step_ms_p99": float(np.percentile(np.add(step_ms, vision_ms), 99)),
-    }
+    tracker, result, report, latency = runs["imu"]
 
     t0 = time.perf_counter()
     written = track_mod.write_track(
@@ -184,11 +199,14 @@ def run_demo(
 
     figures = {
         "evaluation": report,
+        "evaluation_vision": runs["vision"][2],
+        "latency_vision": runs["vision"][3],
         "vision": score._asdict(),
         "template": template_note,
         "latency": latency,
         "timings_s": timings,
         "feet_seen": [float(v) for v in np.mean(result["fit_kind"] > 0, axis=0)],
+        "imu_samples": int(len(session["imu_time"])),
         "frames": n,
         "seconds": n / fps,
         "seed": seed,
@@ -233,19 +251,21 @@ def _fmt(v: Any, pct: bool = False) -> str:
 
 def _write_report(out_dir: pathlib.Path, figures: dict[str, Any], files: dict[str, str]) -> None:
     ev = figures["evaluation"]
+    ev_vision = figures["evaluation_vision"]
     paper = ev["paper"]
     rows = []
     for name in ("straight", "left", "right"):
-        c = ev["classes"][name]
+        c, v = ev["classes"][name], ev_vision["classes"][name]
         p = paper[name]
+        pair = lambda key, pct=False, c=c, v=v: f"{_fmt(v[key], pct)} / **{_fmt(c[key], pct)}**"
         rows.append(
             [
                 name,
                 str(c["frames"]),
-                f"{_fmt(c['speed_mae_mps'])} ({paper['speed_mae_mps']})",
-                f"{_fmt(c['angular_mae_radps'])} ({paper['angular_mae_radps']})",
-                f"{_fmt(c['linear_in_tolerance'], True)} of {c['linear_frames']} ({100 * p['linear_in_tolerance']:.1f} %)",
-                f"{_fmt(c['angular_in_tolerance'], True)} of {c['angular_frames']} ({100 * p['angular_in_tolerance']:.2f} %)",
+                f"{pair('speed_mae_mps')} ({paper['speed_mae_mps']})",
+                f"{pair('angular_mae_radps')} ({paper['angular_mae_radps']})",
+                f"{pair('linear_in_tolerance', True)} of {c['linear_frames']} ({100 * p['linear_in_tolerance']:.1f} %)",
+                f"{pair('angular_in_tolerance', True)} of {c['angular_frames']} ({100 * p['angular_in_tolerance']:.2f} %)",
             ]
         )
     head = [
@@ -256,7 +276,16 @@ def _write_report(out_dir: pathlib.Path, figures: dict[str, Any], files: dict[st
         "linear in tolerance (paper)",
         "angular in tolerance (paper)",
     ]
-    tr = ev["trajectory"]
+    trajectory = [
+        f"- {label}: ATE {t['ate_m']:.2f} m, RTE over 10 s {_fmt(t['rte_10s_m'])} m, end-point drift "
+        f"{t['drift_pct']:.1f} % of {t['distance_m']:.1f} m walked, heading drift "
+        f"{t['heading_drift_deg_per_min']:.2f} degrees per minute."
+        for label, t in (
+            ("Vision only", ev_vision["trajectory"]),
+            ("Vision + IMU", ev["trajectory"]),
+        )
+    ]
+    lat_vision = figures["latency_vision"]
     vis = figures["vision"]
     lat = figures["latency"]
     t = figures["timings_s"]
@@ -264,7 +293,9 @@ def _write_report(out_dir: pathlib.Path, figures: dict[str, Any], files: dict[st
         "# llt-jax demo report",
         "",
         f"A simulated {figures['seconds']:.1f} s walk (seed {figures['seed']}: {figures['plan']}) rendered as the waist camera's 640x480 RGB-D frames, tracked by the OpenCV front "
-        "end, then fitted feet -> the shipped Lower Limb Transformer -> integrated trunk path -> leg IK. "
+        "end, then fitted feet -> the shipped Lower Limb Transformer -> integrated trunk path -> leg IK, twice: "
+        "from vision only (the default model) and with the camera's simulated D435i IMU fused "
+        f"({figures['imu_samples']} samples: gravity, the gyro's heading and the IMU model). "
         f"Labels: {ev['label_heading']} heading. Marker template: {figures['template']}.",
         "",
         f"Video: [{files['video']}]({files['video']}) (camera view with markers and foot axes | avatar | dashboard); "
@@ -272,15 +303,18 @@ def _write_report(out_dir: pathlib.Path, figures: dict[str, Any], files: dict[st
         "",
         f"![key frames]({files['keyframes']})",
         "",
-        "## Figures against the paper (in brackets)",
+        "## Figures against the paper (in brackets): vision only / **vision + IMU**",
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
         *("| " + " | ".join(r) + " |" for r in rows),
         "",
-        f"Trajectory: ATE {tr['ate_m']:.2f} m, RTE over 10 s {_fmt(tr['rte_10s_m'])} m, end-point drift "
-        f"{tr['drift_pct']:.1f} % of {tr['distance_m']:.1f} m walked. Feet seen (left, right): "
-        f"{100 * figures['feet_seen'][0]:.0f} %, {100 * figures['feet_seen'][1]:.0f} % of frames.",
+        "Trajectory:",
+        "",
+        *trajectory,
+        "",
+        f"Feet seen (left, right): {100 * figures['feet_seen'][0]:.0f} %, "
+        f"{100 * figures['feet_seen'][1]:.0f} % of frames. The plots and the video show the vision + IMU run.",
         "",
         *(f"![{k}]({v})" for k, v in files.items() if k.startswith("plot")),
         "",
@@ -294,7 +328,9 @@ def _write_report(out_dir: pathlib.Path, figures: dict[str, Any], files: dict[st
         "",
         f"Per-frame step, streaming, batch 1: {lat['step_ms_p50']:.2f} ms median with the vision front end "
         f"({lat['vision_ms_p50']:.2f} ms of it vision), {lat['step_ms_p50_no_vision']:.2f} ms without; 99th percentile "
-        f"{lat['step_ms_p99']:.2f} ms. The paper runs at about 25 fps (40 ms per frame). "
+        f"{lat['step_ms_p99']:.2f} ms, with IMU fusion; from vision only {lat_vision['step_ms_p50']:.2f} ms "
+        f"({lat_vision['step_ms_p50_no_vision']:.2f} ms without the front end). The paper runs at about 25 fps "
+        "(40 ms per frame). "
         "`benchmarks/realtime.py` measures this properly (quiet machine, one-hour stream).",
         "",
         "| step | seconds |",

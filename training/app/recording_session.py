@@ -73,7 +73,16 @@ def session_from_recording(
             total = len(source)
         except TypeError:
             total = None
-        frames: Iterable[Frame] = source if progress is None else progress(source, total)
+        imu_parts: list = []
+
+        def with_imu(frames):  # the IMU samples that come with the frames, kept for the session
+            for frame in frames:
+                if getattr(frame, "imu", None) is not None:
+                    imu_parts.append(frame.imu)
+                yield frame
+
+        frames: Iterable[Frame] = with_imu(source if progress is None else progress(source, total))
+        T_camera_imu = getattr(source, "T_camera_imu", None)
         standing_frames = None
         make_template = None
         if template is None:
@@ -138,7 +147,7 @@ def session_from_recording(
     n = int(keep.sum())
     fps = float(1.0 / np.median(np.diff(t[keep]))) if n > 1 else 30.0
     session = {
-        "format_version": np.asarray(1, np.int32),
+        "format_version": np.asarray(2, np.int32),
         "fps": np.asarray(fps, np.float32),
         "timestamps": t[keep].astype(np.float64),
         "markers": tracked.markers[keep],
@@ -149,6 +158,13 @@ def session_from_recording(
         "image_size": image_size,
         "depth_range": np.asarray(config.depth_range, np.float32),
     }
+    if T_camera_imu is not None and imu_parts:
+        session.update(
+            imu_time=np.concatenate([np.asarray(p.time, np.float64) for p in imu_parts]),
+            gyro=np.concatenate([np.asarray(p.gyro, np.float32).reshape(-1, 3) for p in imu_parts]),
+            accel=np.concatenate([np.asarray(p.accel, np.float32).reshape(-1, 3) for p in imu_parts]),
+            T_camera_imu=np.asarray(T_camera_imu, np.float32),
+        )
     truth = {k[len("session.") :]: v for k, v in gt.items() if k.startswith("session.")}
     per_frame = {"T_world_waist", "T_world_foot", "labels", "label_valid", "segment", "legs_world"}
     if truth:

@@ -29,13 +29,15 @@ def skeleton_of(session: Mapping[str, np.ndarray]) -> kin.Skeleton:
     return kin.skeleton_from_subject(subject) if subject else kin.template_skeleton()
 
 
-def tracker_for(session: Mapping[str, np.ndarray], model) -> L.Tracker:
+def tracker_for(session: Mapping[str, np.ndarray], model, imu: bool = False) -> L.Tracker:
+    """The tracker for a session; with `imu` (and IMU samples in the session) it fuses them."""
     return L.make_tracker(
         session["template"],
         session["T_waist_camera"],
         fps=float(session["fps"]),
         skeleton=skeleton_of(session),
         model=model,
+        T_camera_imu=session["T_camera_imu"] if imu and "imu_time" in session else None,
     )
 
 
@@ -43,21 +45,31 @@ def track_session(
     session: Mapping[str, np.ndarray],
     model,
     on_frame: Callable[[int, Any], None] | None = None,
+    imu: bool = False,
 ) -> tuple[L.Tracker, dict[str, np.ndarray]]:
     """The tracker over every frame: (tracker, per-frame outputs as numpy arrays with a time axis).
 
     Without `on_frame` the batch version runs; with it, the streaming step runs frame by frame and
-    `on_frame(i, TrackerFrame)` is called after each (live output). Both give the same trajectory."""
-    tracker = tracker_for(session, model)
+    `on_frame(i, TrackerFrame)` is called after each (live output). Both give the same trajectory.
+    With `imu`, the session's IMU samples are fused (each frame gets those after the previous frame)."""
+    tracker = tracker_for(session, model, imu)
     args = (session["markers"], session["marker_visible"], session["floor_normal_camera"])
+    samples = (session["imu_time"], session["gyro"], session["accel"]) if tracker.imu else None
     if on_frame is None:
-        out = L.track_batch(tracker, *args, session["timestamps"])
-        return tracker, {k: np.asarray(v) for k, v in out._asdict().items()}
+        out = L.track_batch(tracker, *args, session["timestamps"], imu=samples)
+        return tracker, {k: np.asarray(v) for k, v in out._asdict().items() if v is not None}
     stream = L.StreamingTracker(tracker)
+    times = np.asarray(session["timestamps"], np.float64)
+    if samples is not None:
+        ends = np.searchsorted(np.asarray(samples[0], np.float64), times, side="right")
+        starts = np.concatenate([[0], ends[:-1]])
     rows = []
     try:
-        for i, t in enumerate(np.asarray(session["timestamps"], np.float64)):
-            out = stream.push_markers(*(a[i] for a in args), t)
+        for i, t in enumerate(times):
+            frame_imu = None
+            if samples is not None:
+                frame_imu = tuple(a[starts[i] : ends[i]] for a in samples)
+            out = stream.push_markers(*(a[i] for a in args), t, imu=frame_imu)
             if out is None:
                 continue  # a timestamp earlier than the last: the frame is dropped
             out = jax.device_get(out)
@@ -66,7 +78,11 @@ def track_session(
     except KeyboardInterrupt:  # a live run stopped by the user: keep what was tracked
         if not rows:
             raise
-    return tracker, {k: np.stack([np.asarray(getattr(r, k)) for r in rows]) for k in L.TrackerFrame._fields}
+    return tracker, {
+        k: np.stack([np.asarray(getattr(r, k)) for r in rows])
+        for k in L.TrackerFrame._fields
+        if getattr(rows[0], k) is not None
+    }
 
 
 MODEL_FPS = 30.0
@@ -144,16 +160,22 @@ def has_truth(session: Mapping[str, np.ndarray]) -> bool:
     return "labels" in session and "label_valid" in session and bool(np.any(session["label_valid"]))
 
 
-def evaluation(session: Mapping[str, np.ndarray], result: Mapping[str, np.ndarray]) -> dict[str, Any]:
-    """DESIGN.md's figures of the tracker's estimates against the session's labels."""
-    from training.learn.evaluate import PAPER, scored_predictions, session_dt
+def evaluation(
+    session: Mapping[str, np.ndarray], result: Mapping[str, np.ndarray], imu: bool = False
+) -> dict[str, Any]:
+    """DESIGN.md's figures of the tracker's estimates against the session's labels; `imu`: whether the
+    tracker fused the IMU (the report says so)."""
+    from training.learn.evaluate import PAPER, scored_predictions, session_dt, tracker_path
 
     dt = session_dt(dict(session))
     pred = scored_predictions(dict(session), dict(result))
+    path = tracker_path(result["T_world_waist"])
     return {
         "classes": L.class_metrics(pred, session["labels"], session["label_valid"], session["segment"], dt),
-        "trajectory": L.trajectory_metrics(pred, session["labels"], dt),
+        "trajectory": L.trajectory_metrics(pred, session["labels"], dt, path=path),
         "label_heading": str(session.get("label_heading", "raw")),
+        "imu": bool(imu),
+        "imu_valid_fraction": float(np.mean(result["imu_valid"])) if "imu_valid" in result else 0.0,
         "frames": int(len(pred)),
         "paper": PAPER,
     }
@@ -179,6 +201,7 @@ def write_track(
     colour_frames: Iterable[np.ndarray | None] | None = None,
     video: bool = True,
     progress: bool = True,
+    imu: bool = False,
 ) -> dict[str, pathlib.Path]:
     """Write track.npz, avatar.bvh, evaluation.json and plots (with ground truth) and track.mp4."""
     out = pathlib.Path(out_dir)
@@ -192,7 +215,7 @@ def write_track(
         fps=np.float32(fps),
         joint_names=np.asarray(skeleton.joint_names),
         T_waist_camera=np.asarray(session["T_waist_camera"], np.float32),
-        source=np.asarray(json.dumps({"generator": "llt track", "input": source})),
+        source=np.asarray(json.dumps({"generator": "llt track", "input": source, "imu": bool(imu)})),
     )
     _atomic_savez(out / "track.npz", arrays)
     written["track"] = out / "track.npz"
@@ -202,7 +225,7 @@ def write_track(
     if has_truth(session):
         from training.learn.evaluate import plot_report, scored_predictions
 
-        report = evaluation(session, result)
+        report = evaluation(session, result, imu=imu)
         write_json(out / "evaluation.json", report)
         written["evaluation"] = out / "evaluation.json"
         s = dict(session)

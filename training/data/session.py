@@ -1,10 +1,11 @@
 """Session files: one recording (simulated or from motion capture) as a validated `.npz`.
 
-Format version 1 (DESIGN.md, "Data contracts"). T frames:
+Format version 2 (DESIGN.md, "Data contracts"); version 1 files (no IMU) still load. T frames, K IMU
+samples:
 
 | key | shape, dtype |
 |---|---|
-| format_version | () int32, = 1 |
+| format_version | () int32, = 2 (1 is read too) |
 | fps | () float32 |
 | timestamps | (T,) float64, seconds |
 | markers | (T, 2, 3, 3) float32, camera frame, zeros where invisible |
@@ -24,6 +25,9 @@ Format version 1 (DESIGN.md, "Data contracts"). T frames:
 | subject | () str, JSON |
 | source | () str, JSON provenance |
 | legs_world (optional) | (T, 2, 3, 3) float32, hip, knee, ankle per leg |
+| imu_time (optional, version 2) | (K,) float64 seconds, the frames' clock, non-decreasing |
+| gyro, accel (with imu_time) | (K, 3) float32, rad/s and m/s² in the IMU frame (at rest accel is +9.81 up) |
+| T_camera_imu (with imu_time) | (4, 4) float32, the IMU's pose in the camera frame |
 
 Other extra keys are kept as they are. Public API:
 
@@ -31,14 +35,17 @@ Other extra keys are kept as they are. Public API:
   the same folder, then `os.replace`). Byte-identical output for identical arrays (fixed zip times).
 - `load_session(path) -> dict[str, np.ndarray]`: `np.load(allow_pickle=False)`, then validation.
 - `validate_session(arrays, name="<session>") -> None`: raises ValueError naming `name` and the key.
-- `build_session(motion, rig, template, rng, smoothing_window=0, source=None, noise=None) -> dict`:
-  a complete session dict from any Motion-like object (see `training.sim.observe.observe`), labels from
-  `llt_jax.labels_from_trajectory` on the stored float32 `T_world_waist`.
+- `build_session(motion, rig, template, rng, smoothing_window=0, source=None, noise=None, imu=ImuConfig(),
+  rest_until=None) -> dict`: a complete session dict from any Motion-like object (see
+  `training.sim.observe.observe`), labels from `llt_jax.labels_from_trajectory` on the stored float32
+  `T_world_waist`, and IMU samples of the camera's motion (`training.sim.imu.simulate_imu`; `imu=None`: none).
+- `has_imu(session) -> bool`.
 - `session_stats(session) -> dict`: minutes per segment class and per-foot visibility fractions.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import pathlib
@@ -51,9 +58,14 @@ import numpy as np
 from kinematics._atomic import atomic_write
 from llt_jax._camera import CameraRig
 from llt_jax._metrics import SEGMENT_NAMES
+from training.sim.imu import ImuConfig, simulate_imu
 from training.sim.observe import ObservationNoise, PosesLike, observe
 
-FORMAT_VERSION = 1
+_DEFAULT_IMU = ImuConfig()
+
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
+IMU_KEYS = ("imu_time", "gyro", "accel", "T_camera_imu")
 
 # key -> (shape with "T" for the frame count, dtype kind). Strings are 0-d unicode arrays.
 _SPEC: dict[str, tuple[tuple[int | str, ...], str]] = {
@@ -104,9 +116,10 @@ def validate_session(arrays: Mapping[str, Any], name: str = "<session>") -> None
     if "format_version" not in arrays:
         raise ValueError(f"{name}: missing key 'format_version'")
     version = np.asarray(arrays["format_version"])
-    if version.shape != () or version.dtype.kind not in "iu" or int(version) != FORMAT_VERSION:
+    if version.shape != () or version.dtype.kind not in "iu" or int(version) not in READABLE_VERSIONS:
         raise ValueError(
-            f"{name}: key 'format_version' is {version!r}; this version of llt-jax reads format {FORMAT_VERSION}"
+            f"{name}: key 'format_version' is {version!r}; this version of llt-jax reads formats "
+            f"{', '.join(map(str, READABLE_VERSIONS))}"
         )
     missing = [k for k in _SPEC if k not in arrays]
     if missing:
@@ -122,6 +135,7 @@ def validate_session(arrays: Mapping[str, Any], name: str = "<session>") -> None
     for key, (shape, dtype) in _OPTIONAL.items():
         if key in arrays:
             _check_key(name, key, np.asarray(arrays[key]), shape, dtype, n)
+    _check_imu(arrays, name, int(version))
     if not float(arrays["fps"]) > 0:
         raise ValueError(f"{name}: key 'fps' must be positive, got {arrays['fps']}")
     if n > 1 and not np.all(np.diff(timestamps) > 0):
@@ -150,6 +164,46 @@ def validate_session(arrays: Mapping[str, Any], name: str = "<session>") -> None
     ):
         if not np.all(np.isfinite(np.asarray(arrays[key]))):
             raise ValueError(f"{name}: key '{key}' contains NaN or infinite values")
+
+
+def has_imu(session: Mapping[str, Any]) -> bool:
+    """Whether the session carries IMU samples (`imu_time`, `gyro`, `accel`, `T_camera_imu`)."""
+    return "imu_time" in session
+
+
+def _check_imu(arrays: Mapping[str, Any], name: str, version: int) -> None:
+    present = [k for k in IMU_KEYS if k in arrays]
+    if not present:
+        return
+    if version < 2:
+        raise ValueError(f"{name}: key '{present[0]}' needs format_version 2 (the file says {version})")
+    if len(present) != len(IMU_KEYS):
+        missing = [k for k in IMU_KEYS if k not in arrays]
+        raise ValueError(f"{name}: key '{missing[0]}' is missing (IMU keys come together: {IMU_KEYS})")
+    imu_time = np.asarray(arrays["imu_time"])
+    if imu_time.ndim != 1:
+        raise ValueError(f"{name}: key 'imu_time' must be 1-d (K,), got shape {imu_time.shape}")
+    k = imu_time.shape[0]
+    for key, shape, dtype in (
+        ("imu_time", (k,), "float64"),
+        ("gyro", (k, 3), "float32"),
+        ("accel", (k, 3), "float32"),
+        ("T_camera_imu", (4, 4), "float32"),
+    ):
+        _check_key(name, key, np.asarray(arrays[key]), shape, dtype, k)
+        if not np.all(np.isfinite(np.asarray(arrays[key]))):
+            raise ValueError(f"{name}: key '{key}' contains NaN or infinite values")
+    if k > 1 and np.any(np.diff(imu_time) < 0):
+        bad = int(np.flatnonzero(np.diff(imu_time) < 0)[0]) + 1
+        raise ValueError(f"{name}: key 'imu_time' goes backwards at sample {bad}")
+    T = np.asarray(arrays["T_camera_imu"], np.float64)
+    R = T[:3, :3]
+    if (
+        np.abs(R.T @ R - np.eye(3)).max() > 1e-3
+        or np.linalg.det(R) < 0
+        or np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-6
+    ):
+        raise ValueError(f"{name}: key 'T_camera_imu' is not a rigid transform (a rotation, a translation)")
 
 
 def save_session(path: str | os.PathLike, arrays: Mapping[str, Any]) -> pathlib.Path:
@@ -223,8 +277,10 @@ def build_session(
     smoothing_window: int = 0,
     source: Mapping[str, Any] | str | None = None,
     noise: ObservationNoise | None = None,
+    imu: ImuConfig | None = _DEFAULT_IMU,
+    rest_until: float | None = None,
 ) -> dict[str, np.ndarray]:
-    """A complete, validated session dict (format 1) from poses: camera observation plus ground truth.
+    """A complete, validated session dict (format 2) from poses: camera observation plus ground truth.
 
     Args:
       motion: `training.sim.simulator.Motion` or any object with `T_world_waist` (T, 4, 4), `T_world_foot`
@@ -233,6 +289,10 @@ def build_session(
       smoothing_window: 0 for raw-heading labels (the default); > 1 low-passes the heading over that many
         frames (about one gait cycle, e.g. 28 at 25 fps); `label_heading` records which.
       source: provenance (dict or JSON string), stored as JSON with `smoothing_window` added.
+      imu: the simulated IMU's rates and errors (`training.sim.imu.ImuConfig`); None for a session without
+        IMU (a D435). Its noise is drawn from a generator spawned from `rng` after the observation, so the
+        markers are the same with and without it.
+      rest_until: the IMU reads at rest before this time (seconds; a standing start held in the poses).
     """
     obs = observe(motion, template, rig, rng, noise)
     fps = float(motion.fps)
@@ -267,8 +327,37 @@ def build_session(
     legs_world = getattr(motion, "legs_world", None)
     if legs_world is not None:
         session["legs_world"] = np.asarray(legs_world, np.float32)
+    if imu is not None:
+        imu_rng = np.random.default_rng(rng.integers(2**63))
+        T_world_camera = T_world_waist.astype(np.float64) @ np.asarray(rig.T_waist_camera, np.float64)
+        session.update(
+            simulate_imu(T_world_camera, session["timestamps"], imu_rng, imu, rest_until=rest_until)
+        )
     validate_session(session, name="build_session")
     return session
+
+
+def with_standing_start(motion: Any, seconds: float) -> tuple[Any, float]:
+    """The motion (a simulator `Motion` or a `BvhMotion`) with `seconds` of its first pose held before it
+    (segment "stand"), and the time (s) at which the motion itself starts: a wearer's still standing start,
+    in which the tracker estimates the gyro's bias (`rest_until` of `build_session`)."""
+    from llt_jax._metrics import STAND
+
+    n = int(round(seconds * float(motion.fps)))
+    if n <= 0:
+        return motion, 0.0
+    frames = np.asarray(motion.segment).shape[0]
+    names = motion._fields if hasattr(motion, "_fields") else [f.name for f in dataclasses.fields(motion)]
+    changes = {}
+    for key in names:
+        value = getattr(motion, key)
+        if isinstance(value, np.ndarray) and value.ndim >= 1 and value.shape[0] == frames:
+            changes[key] = np.concatenate([np.repeat(value[:1], n, axis=0), value], axis=0)
+    changes["segment"] = np.concatenate([np.full(n, STAND, np.asarray(motion.segment).dtype), motion.segment])
+    held = (
+        motion._replace(**changes) if hasattr(motion, "_replace") else dataclasses.replace(motion, **changes)
+    )
+    return held, n / float(motion.fps)
 
 
 _LABEL_BUCKET = 2048

@@ -19,7 +19,8 @@ import numpy as np
 
 from llt_jax._camera import CAMERA_FPS
 from llt_jax._markers import shoe_template
-from training.data.session import build_session
+from training.data.session import build_session, with_standing_start
+from training.sim.imu import ImuConfig
 from training.sim.observe import ObservationNoise, sample_rig
 from training.sim.simulator import SIMULATOR_VERSION, simulate_motion
 
@@ -32,8 +33,12 @@ def simulate_session(
     noise: Any = None,
     source_extra: dict[str, Any] | None = None,
     plan=None,
+    imu: bool = True,
+    standing_start: float = 0.0,
 ) -> dict[str, np.ndarray]:
-    """One validated session dict (format 1): a sampled subject, shoe template and camera rig.
+    """One validated session dict (format 2): a sampled subject, shoe template and camera rig, and (with
+    `imu`) a simulated D435i IMU (`training.sim.imu`, its defaults). `standing_start` seconds of the first
+    pose held before the motion (`training.data.session.with_standing_start`).
 
     The motion and the camera draw from separate child streams of `seed`, so changing the camera's
     noise model leaves the walk unchanged. `noise` is a `training.sim.observe.ObservationNoise` (default).
@@ -56,8 +61,23 @@ def simulate_session(
         **({"plan": [list(p) for p in plan]} if plan is not None else {}),
         **(source_extra or {}),
     }
+    rest_until = None
+    if standing_start > 0:
+        motion, rest_until = with_standing_start(motion, standing_start)
+        source["standing_start_s"] = float(standing_start)
+    imu_config = ImuConfig() if imu else None
+    if imu_config is not None:
+        source["imu"] = dataclasses.asdict(imu_config)
     return build_session(
-        motion, rig, template, rng, smoothing_window=smoothing_window, source=source, noise=noise
+        motion,
+        rig,
+        template,
+        rng,
+        smoothing_window=smoothing_window,
+        source=source,
+        noise=noise,
+        imu=imu_config,
+        rest_until=rest_until,
     )
 
 
@@ -68,6 +88,8 @@ def iter_sessions(
     sessions: int = 1,
     smoothing_window: int = 0,
     noise: Any = None,
+    imu: bool = True,
+    standing_start: float = 0.0,
 ) -> Iterator[dict[str, np.ndarray]]:
     """`sessions` sessions totalling `minutes`, one at a time; session i uses child i of `seed`."""
     if sessions < 1:
@@ -77,7 +99,16 @@ def iter_sessions(
     children = np.random.SeedSequence(int(seed)).spawn(sessions)
     for i, child in enumerate(children):
         extra = {"seed": int(seed), "session_index": i, "sessions": sessions}
-        yield simulate_session(child, minutes / sessions, fps, smoothing_window, noise, extra)
+        yield simulate_session(
+            child,
+            minutes / sessions,
+            fps,
+            smoothing_window,
+            noise,
+            extra,
+            imu=imu,
+            standing_start=standing_start,
+        )
 
 
 def simulate_sessions(

@@ -8,6 +8,12 @@ Windows carry the raw markers, not features: the model's input is computed insid
 `llt_jax.fit_feet` + `llt_jax.features_from_fit`, after `augment` has added marker noise, dropped single
 markers (which turns a 3D fit into a planar fit, or hides the foot) and hidden whole feet for bursts of
 frames, so training sees the same fits, and the same failures, as inference.
+
+With `imu=True` (a model with IMU inputs, `LLTConfig.imu`), each session's IMU samples go through the
+tracker's own fusion (`llt_jax._imu.imu_frames`, causal, frame by frame) once, at load: the table gets the
+per-frame IMU summary, its validity and gravity's up in the camera frame (which replaces the floor normal
+in the fits where the IMU is valid, as in the tracker); `augment` hides the IMU for bursts of frames and
+whole windows, so that the model also learns to do without it.
 """
 
 from __future__ import annotations
@@ -62,13 +68,68 @@ class Frames:
     """Shape: (S + 1,) int64 first frame of each session, then F."""
     names: tuple[str, ...]
     """One name per session (its file name)."""
+    imu_summary: np.ndarray | None = None
+    """Shape: (F, N_IMU) float32, the tracker's per-frame IMU summary (`imu=True`; else None)."""
+    imu_valid: np.ndarray | None = None
+    """Shape: (F,) bool."""
+    imu_up_camera: np.ndarray | None = None
+    """Shape: (F, 3) float32, gravity's up in the camera frame from the IMU fusion."""
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        """The per-frame arrays a window carries."""
+        return FRAME_KEYS + (IMU_KEYS if self.imu_summary is not None else ())
 
     def __len__(self) -> int:
         return int(self.labels.shape[0])
 
 
-def frames_from_sessions(sessions: Sequence[dict[str, np.ndarray]], names: Sequence[str]) -> Frames:
-    """Concatenate sessions (dicts as `training.data.session.load_session` returns them)."""
+IMU_KEYS = ("imu_summary", "imu_valid", "imu_up_camera")
+_IMU_BUCKET = 512
+
+
+def session_imu(session: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The tracker's IMU fusion over one session: per-frame summary (T, N_IMU), valid (T,) and up in the
+    camera frame (T, 3); all invalid for a session without IMU."""
+    from llt_jax import _imu
+
+    t = int(np.asarray(session["labels"]).shape[0])
+    if "imu_time" not in session:
+        return np.zeros((t, _imu.N_IMU), np.float32), np.zeros(t, bool), np.zeros((t, 3), np.float32)
+    times = np.asarray(session["timestamps"], np.float64)
+    samples, mask = _imu.pack_session_imu(times, session["imu_time"], session["gyro"], session["accel"])
+    frame_dt = np.diff(times, prepend=times[0]).astype(np.float32)
+    pad = -t % _IMU_BUCKET  # a few compiled lengths for sessions of many lengths; the scan is causal
+    samples = np.concatenate([samples, np.zeros((pad, *samples.shape[1:]), np.float32)])
+    mask = np.concatenate([mask, np.zeros((pad, mask.shape[1]), bool)])
+    frame_dt = np.concatenate([frame_dt, np.zeros(pad, np.float32)])
+    T_ci = np.asarray(session["T_camera_imu"], np.float64)
+    R_waist_imu = (np.asarray(session["T_waist_camera"], np.float64)[:3, :3] @ T_ci[:3, :3]).astype(
+        np.float32
+    )
+    lever = _imu.imu_lever(session["T_waist_camera"], T_ci)
+    out = _imu_frames(samples, mask, frame_dt, R_waist_imu, np.float32(1.0 / float(session["fps"])), lever)
+    up_camera = np.asarray(out.up[:t]) @ T_ci[:3, :3].T.astype(np.float32)
+    return np.asarray(out.summary[:t]), np.asarray(out.valid[:t]), up_camera.astype(np.float32)
+
+
+def _imu_frames(*args):
+    from llt_jax._imu import imu_frames
+
+    global _IMU_FRAMES_JIT
+    if _IMU_FRAMES_JIT is None:
+        _IMU_FRAMES_JIT = jax.jit(imu_frames)
+    return _IMU_FRAMES_JIT(*args)
+
+
+_IMU_FRAMES_JIT = None
+
+
+def frames_from_sessions(
+    sessions: Sequence[dict[str, np.ndarray]], names: Sequence[str], imu: bool = False
+) -> Frames:
+    """Concatenate sessions (dicts as `training.data.session.load_session` returns them); with `imu`, with
+    each session's IMU fusion (`session_imu`)."""
     if not sessions:
         raise ValueError("frames_from_sessions: no sessions given")
     parts: dict[str, list[np.ndarray]] = {k: [] for k in FRAME_KEYS}
@@ -89,6 +150,10 @@ def frames_from_sessions(sessions: Sequence[dict[str, np.ndarray]], names: Seque
         parts["segment"].append(np.asarray(s["segment"], np.int8))
         starts.append(starts[-1] + t)
     arrays = {k: np.concatenate(v, axis=0) for k, v in parts.items()}
+    if imu:
+        fused = [session_imu(s) for s in sessions]
+        for i, key in enumerate(IMU_KEYS):
+            arrays[key] = np.concatenate([f[i] for f in fused], axis=0)
     return Frames(**arrays, session_start=np.asarray(starts, np.int64), names=tuple(names))
 
 
@@ -106,7 +171,7 @@ def window_starts(frames: Frames, window: int, stride: int) -> np.ndarray:
 def gather(frames: Frames, starts: np.ndarray, window: int) -> dict[str, np.ndarray]:
     """A batch of windows: every frame array cut to (B, window, ...)."""
     idx = np.asarray(starts, np.int64)[:, None] + np.arange(window)[None, :]
-    return {k: getattr(frames, k)[idx] for k in FRAME_KEYS}
+    return {k: getattr(frames, k)[idx] for k in frames.keys}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -121,6 +186,10 @@ class AugmentConfig:
     """Probability, per window and foot, of hiding that foot for one burst of frames."""
     max_burst: int = 25
     """Longest burst, frames."""
+    imu_burst: float = 0.2
+    """Probability, per window, of hiding the IMU for one burst of frames (windows with IMU data)."""
+    imu_off: float = 0.15
+    """Probability, per window, of no IMU at all (the model must also do without)."""
 
 
 def augment(key: Array, batch: dict[str, Array], config: AugmentConfig) -> dict[str, Array]:
@@ -137,15 +206,33 @@ def augment(key: Array, batch: dict[str, Array], config: AugmentConfig) -> dict[
     t = jnp.arange(n)[None, :, None]
     hidden = burst & (t >= start) & (t < start + length)
     visible = visible & ~hidden[..., None]
-    return {**batch, "markers": markers, "marker_visible": visible}
+    out = {**batch, "markers": markers, "marker_visible": visible}
+    if "imu_valid" in batch:
+        k_imu, k_off, k_istart, k_ilen = jax.random.split(jax.random.fold_in(key, 1), 4)
+        burst = jax.random.uniform(k_imu, (b, 1)) < config.imu_burst
+        start = jax.random.randint(k_istart, (b, 1), 0, n)
+        length = jax.random.randint(k_ilen, (b, 1), 1, max(config.max_burst, 1) + 1)
+        t = jnp.arange(n)[None, :]
+        off = jax.random.uniform(k_off, (b, 1)) < config.imu_off
+        out["imu_valid"] = batch["imu_valid"] & ~(burst & (t >= start) & (t < start + length)) & ~off
+    return out
 
 
 def features_of(batch: dict[str, Any]) -> tuple[Array, Array]:
-    """The model's input from markers: features (..., 2, 9) and visible (..., 2), via the rigid fit."""
-    fit = llt_jax.fit_feet(
-        batch["markers"], batch["marker_visible"], batch["template"], batch["floor_normal_camera"]
-    )
-    return llt_jax.features_from_fit(fit, batch["floor_normal_camera"])
+    """The model's input from markers: features (..., 2, 9) and visible (..., 2), via the rigid fit (in the
+    floor frame of gravity's up where the batch has valid IMU data, as the tracker fits)."""
+    normal = batch["floor_normal_camera"]
+    if "imu_valid" in batch:
+        normal = jnp.where(batch["imu_valid"][..., None], batch["imu_up_camera"], normal)
+    fit = llt_jax.fit_feet(batch["markers"], batch["marker_visible"], batch["template"], normal)
+    return llt_jax.features_from_fit(fit, normal)
+
+
+def imu_inputs(batch: dict[str, Any]) -> tuple[Array | None, Array | None]:
+    """The model's IMU input stream (..., N_IMU) and its validity (...,), or (None, None) without IMU."""
+    if "imu_valid" not in batch:
+        return None, None
+    return batch["imu_summary"], batch["imu_valid"]
 
 
 def load_sessions(

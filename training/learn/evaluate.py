@@ -49,19 +49,38 @@ def scored_predictions(session: dict[str, np.ndarray], out: Any) -> np.ndarray:
     return pred
 
 
+def uses_imu(session: dict[str, np.ndarray], imu: bool = True) -> bool:
+    """Whether the tracker fuses the session's IMU: it has IMU samples and `imu` (not `--no-imu`)."""
+    return bool(imu) and "imu_time" in session
+
+
 def predict_session(
-    apply_fn: Callable, params: Any, config: LLTConfig, session: dict[str, np.ndarray]
-) -> np.ndarray:
+    apply_fn: Callable,
+    params: Any,
+    config: LLTConfig,
+    session: dict[str, np.ndarray],
+    imu: bool = True,
+    with_path: bool = False,
+    **tracker_options: Any,
+) -> np.ndarray | tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
     """Causal streaming predictions (T, 3) for every frame of a session, exactly as the tracker makes them
     (`llt_jax.track_batch`: frame i's estimate uses frames up to i, the stream starting with a window of
-    invisible frames), so `llt evaluate` and `llt track` give the same figures on the same session."""
+    invisible frames), so `llt evaluate` and `llt track` give the same figures on the same session. The
+    session's IMU samples are fused where it has them and `imu` (`uses_imu`). With `with_path`, also the
+    tracker's own path (`tracker_path`), on which the trajectory figures rest."""
     import llt_jax as L
 
     if len(session["markers"]) < 2:
         raise ValueError(f"session has {len(session['markers'])} frame(s); at least 2 are needed")
     fps = float(session["fps"])
+    fused = uses_imu(session, imu)
     tracker = L.make_tracker(
-        session["template"], session["T_waist_camera"], fps=fps, model=(apply_fn, params, config)
+        session["template"],
+        session["T_waist_camera"],
+        fps=fps,
+        model=(apply_fn, params, config),
+        T_camera_imu=session["T_camera_imu"] if fused else None,
+        **tracker_options,
     )
     # Sessions are padded at the end to a multiple of BUCKET frames (unseen feet, later frames), so that
     # sessions of many lengths share a few compilations; a causal estimate never sees the padding.
@@ -75,9 +94,20 @@ def predict_session(
         np.concatenate([session["marker_visible"], np.zeros((pad, 2, 3), bool)]),
         np.concatenate([normals, np.repeat(normals[-1:], pad, 0)]) if normals.ndim == 2 else normals,
         np.concatenate([times, times[-1] + np.arange(1, pad + 1) / fps]),
+        imu=(session["imu_time"], session["gyro"], session["accel"]) if fused else None,
         legs=False,
     )
-    return scored_predictions(session, {"labels": out.labels[:t], "angular_speed": out.angular_speed[:t]})
+    pred = scored_predictions(session, {"labels": out.labels[:t], "angular_speed": out.angular_speed[:t]})
+    if with_path:
+        valid = np.asarray(out.imu_valid)[:t] if out.imu_valid is not None else np.zeros(t, bool)
+        return pred, tracker_path(np.asarray(out.T_world_waist)[:t]), valid
+    return pred
+
+
+def tracker_path(T_world_waist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The tracker's floor positions (T, 2) and headings (T,) from its trunk poses (T, 4, 4)."""
+    T = np.asarray(T_world_waist, np.float64)
+    return T[:, :2, 3], np.unwrap(np.arctan2(T[:, 1, 0], T[:, 0, 0]))
 
 
 def evaluate_sessions(
@@ -87,18 +117,26 @@ def evaluate_sessions(
     sessions: Sequence[dict[str, np.ndarray]],
     names: Sequence[str],
     progress: bool = True,
+    imu: bool = True,
+    **tracker_options: Any,
 ) -> tuple[dict[str, Any], list[np.ndarray]]:
     """The report (a JSON-ready dict: figures per class and of the trajectory, the tolerances, the paper's
-    figures, figures per session) and the per-session predictions (T, 3) each."""
+    figures, figures per session; `"imu"`: whether IMU fusion ran, on how many sessions) and the
+    per-session predictions (T, 3) each. `imu=False` tracks from vision only (`--no-imu`)."""
     from tqdm.auto import tqdm
 
-    preds, trajs = [], []
+    preds, trajs, imu_valid = [], [], []
     for s, name in tqdm(
         list(zip(sessions, names, strict=True)), desc="evaluate", unit="session", disable=not progress
     ):
-        pred = predict_session(apply_fn, params, config, s)
+        pred, path, valid = predict_session(
+            apply_fn, params, config, s, imu=imu, with_path=True, **tracker_options
+        )
         preds.append(pred)
-        trajs.append({"session": str(name), **trajectory_metrics(pred, s["labels"], session_dt(s))})
+        imu_valid.append(valid)
+        trajs.append(
+            {"session": str(name), **trajectory_metrics(pred, s["labels"], session_dt(s), path=path)}
+        )
     cat = lambda key: np.concatenate([np.asarray(s[key]) for s in sessions])
     classes = class_metrics(
         np.concatenate(preds),
@@ -112,6 +150,9 @@ def evaluate_sessions(
         "classes": classes,
         "trajectory": combine_trajectories(trajs),
         "label_heading": headings[0] if len(headings) == 1 else headings,
+        "imu": any(uses_imu(s, imu) for s in sessions),
+        "imu_sessions": int(sum(uses_imu(s, imu) for s in sessions)),
+        "imu_valid_fraction": float(np.mean(np.concatenate(imu_valid))),
         "sessions": len(sessions),
         "frames": int(sum(len(s["labels"]) for s in sessions)),
         "tolerance": {

@@ -40,7 +40,15 @@ from llt_jax.checkpoint import (
     stored_model_config,
     tree_checksum,
 )
-from training.data.windows import AugmentConfig, Frames, augment, features_of, gather, window_starts
+from training.data.windows import (
+    AugmentConfig,
+    Frames,
+    augment,
+    features_of,
+    gather,
+    imu_inputs,
+    window_starts,
+)
 from training.learn.losses import llt_loss
 
 
@@ -238,7 +246,7 @@ def evaluate_windows(
         rows = starts[i : i + batch_size]
         batch = gather(frames, np.pad(rows, (0, batch_size - len(rows)), mode="edge"), model_config.window)
         batch["label_valid"][len(rows) :] = False  # padding rows (one compiled shape) count for nothing
-        feats, vis = _features(batch)
+        feats, vis, imu, imu_valid = _features(batch)
         sums += np.asarray(
             _eval_step(
                 model_config,
@@ -249,6 +257,8 @@ def evaluate_windows(
                 batch["labels"],
                 batch["label_valid"],
                 batch["dt"],
+                imu,
+                imu_valid,
             )
         )
     count = max(sums[3], 1.0)
@@ -261,17 +271,37 @@ def evaluate_windows(
 
 # The rigid fit and the network are compiled separately: one program with both takes several times longer
 # to compile on the CPU than the two apart, and the fit is shared by training and evaluation.
-_features = jax.jit(features_of)
+def model_inputs(batch) -> tuple:
+    """(features, visible, imu, imu_valid) of a batch: the fits, and the IMU stream (None, None without)."""
+    return (*features_of(batch), *imu_inputs(batch))
+
+
+_features = jax.jit(model_inputs)
 
 
 @functools.partial(jax.jit, static_argnums=0)
 def _augmented_features(augment_config: AugmentConfig, key: jax.Array, batch):
-    return features_of(augment(key, batch, augment_config))
+    return model_inputs(augment(key, batch, augment_config))
+
+
+def _imu_kwargs(model_config: LLTConfig, imu, imu_valid) -> dict:
+    return {"imu": imu, "imu_valid": imu_valid} if model_config.imu else {}
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
-def _eval_step(model_config: LLTConfig, turn_weight: float, params, feats, vis, labels, valid, dt):
-    pred = apply_for(model_config)(params, feats, vis)
+def _eval_step(
+    model_config: LLTConfig,
+    turn_weight: float,
+    params,
+    feats,
+    vis,
+    labels,
+    valid,
+    dt,
+    imu=None,
+    imu_valid=None,
+):
+    pred = apply_for(model_config)(params, feats, vis, **_imu_kwargs(model_config, imu, imu_valid))
     terms = llt_loss(pred, labels, valid, dt, model_config.label_scale, turn_weight)
     valid = valid.astype(pred.dtype)
     speed_err = jnp.abs(jnp.linalg.norm(pred[..., :2], axis=-1) - jnp.linalg.norm(labels[..., :2], axis=-1))
@@ -291,12 +321,14 @@ def _train_step(
     labels,
     valid,
     dt,
+    imu=None,
+    imu_valid=None,
 ):
     """One optimiser step on a (sharded) batch of windows: loss, gradient, Adam update."""
     apply_fn = apply_for(model_config)
 
     def loss_fn(params):
-        pred = apply_fn(params, feats, vis)
+        pred = apply_fn(params, feats, vis, **_imu_kwargs(model_config, imu, imu_valid))
         terms = llt_loss(
             pred, labels, valid, dt, model_config.label_scale, config.turn_weight, config.drift_weight
         )
@@ -522,7 +554,9 @@ def _train(
     losses, t_window, n_window = [], time.monotonic(), 0
     while step < end:
         batch = device_batch(step)
-        feats, vis = _augmented_features(config.augment, jax.random.fold_in(base_key, step), batch)
+        feats, vis, imu, imu_valid = _augmented_features(
+            config.augment, jax.random.fold_in(base_key, step), batch
+        )
         state, terms = _train_step(
             model_config,
             config,
@@ -533,6 +567,8 @@ def _train(
             batch["labels"],
             batch["label_valid"],
             batch["dt"],
+            imu,
+            imu_valid,
         )
         step += 1
         losses.append(terms)

@@ -363,13 +363,33 @@ def session_window(session: Mapping[str, np.ndarray], start_s: float = 0.0, seco
     if not keep.any():
         raise ValueError(f"no frames between {start_s} s and {start_s + (seconds or 0)} s of the session")
     n = len(t)
-    return {
+    out = {
         k: (v[keep] if k not in _STATIC_KEYS and v.ndim and v.shape[0] == n else v)
         for k, v in session.items()
+        if k not in _IMU_SAMPLE_KEYS
     }
+    if "imu_time" in session:  # the samples after the frame before the window, up to its last frame
+        idx = np.flatnonzero(keep)
+        before = t[idx[0] - 1] if idx[0] > 0 else -np.inf
+        imu_time = np.asarray(session["imu_time"])
+        inside = (imu_time > before) & (imu_time <= t[idx[-1]])
+        out.update({k: np.asarray(session[k])[inside] for k in _IMU_SAMPLE_KEYS})
+    return out
+
+
+_IMU_SAMPLE_KEYS = ("imu_time", "gyro", "accel")
 
 
 # session keys that are not per frame (some could have a first axis equal to T by chance)
 _STATIC_KEYS = frozenset(
-    {"format_version", "fps", "template", "intrinsics", "image_size", "depth_range", "T_waist_camera"}
+    {
+        "format_version",
+        "fps",
+        "template",
+        "intrinsics",
+        "image_size",
+        "depth_range",
+        "T_waist_camera",
+        "T_camera_imu",
+    }
 )

@@ -39,14 +39,21 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     figures = run_demo(args.out, seed=args.seed, workers=args.workers, quick=args.quick)
-    ev = figures["evaluation"]
-    for name, c in ev["classes"].items():
+    for label, key, lat_key in (
+        ("vision only", "evaluation_vision", "latency_vision"),
+        ("vision + IMU", "evaluation", "latency"),
+    ):
+        ev, lat = figures[key], figures[lat_key]
+        print(f" {label}:")
+        for name, c in ev["classes"].items():
+            print(
+                f"  {name:9s} speed MAE {c['speed_mae_mps']:.3f} m/s, angular MAE {c['angular_mae_radps']:.3f} "
+                f"rad/s, angular in tolerance {100 * c['angular_in_tolerance']:.1f} %"
+            )
+        tr = ev["trajectory"]
         print(
-            f"  {name:9s} speed MAE {c['speed_mae_mps']:.3f} m/s, angular MAE {c['angular_mae_radps']:.3f} rad/s"
+            f"  drift {tr['drift_pct']:.1f} %, heading {tr['heading_drift_deg_per_min']:.2f} deg/min; per-frame "
+            f"step {lat['step_ms_p50']:.2f} ms with vision, {lat['step_ms_p50_no_vision']:.2f} ms without"
         )
-    lat = figures["latency"]
-    print(
-        f"  per-frame step {lat['step_ms_p50']:.2f} ms with vision, {lat['step_ms_p50_no_vision']:.2f} ms without"
-    )
     print(f"demo done in {time.perf_counter() - t0:.0f} s; report: {(args.out / 'report.html').resolve()}")
     return 0

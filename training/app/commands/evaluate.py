@@ -27,6 +27,12 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument(
         "--data", nargs="+", required=True, metavar="DIR", help="session folders or .npz files"
     )
+    parser.add_argument(
+        "--no-imu",
+        action="store_true",
+        help="track from vision only, ignoring the sessions' IMU samples (by default sessions with IMU "
+        "samples are tracked with IMU fusion and, without --checkpoint, the shipped IMU model)",
+    )
     parser.add_argument("--json", required=True, metavar="OUT.json", help="report file (written atomically)")
     parser.add_argument("--plots", default=None, metavar="DIR", help="folder for the plots")
     parser.add_argument(
@@ -52,7 +58,6 @@ def run(args: argparse.Namespace) -> int:
     from training.data.windows import load_sessions
     from training.learn.evaluate import evaluate_sessions, plot_report
 
-    apply_fn, params, config = load_model(args.checkpoint)
     sessions, names, errors = load_sessions(args.data)
     for e in errors:
         print(f"llt evaluate: skipping {e}", file=sys.stderr)
@@ -61,16 +66,22 @@ def run(args: argparse.Namespace) -> int:
 
         keep = [i for i, n in enumerate(names) if split_of(n) == args.split]
         sessions, names = [sessions[i] for i in keep], [names[i] for i in keep]
-    short = [n for s, n in zip(sessions, names, strict=True) if len(s["labels"]) < config.window]
+    window = load_model(args.checkpoint)[2].window if args.checkpoint else 50
+    short = [n for s, n in zip(sessions, names, strict=True) if len(s["labels"]) < window]
     for n in short:
-        print(f"llt evaluate: skipping {n}: fewer frames than the window of {config.window}", file=sys.stderr)
+        print(f"llt evaluate: skipping {n}: fewer frames than the window of {window}", file=sys.stderr)
     keep = [i for i, n in enumerate(names) if n not in short]
     sessions, names = [sessions[i] for i in keep], [names[i] for i in keep]
     if not sessions:
         raise ValueError(f"no usable sessions in {' '.join(args.data)}")
-    report, preds = evaluate_sessions(apply_fn, params, config, sessions, names, not args.no_progress)
+    imu = not args.no_imu and any("imu_time" in s for s in sessions)
+    apply_fn, params, config = load_model(args.checkpoint, imu=imu)
+    report, preds = evaluate_sessions(
+        apply_fn, params, config, sessions, names, not args.no_progress, imu=not args.no_imu
+    )
+    shipped = "imu" if imu else "default"
     report["checkpoint"] = (
-        os.fspath(args.checkpoint) if args.checkpoint else "shipped (llt_jax/checkpoints/default)"
+        os.fspath(args.checkpoint) if args.checkpoint else f"shipped (llt_jax/checkpoints/{shipped})"
     )
     report["data"] = list(args.data)
     out = pathlib.Path(args.json)

@@ -83,6 +83,21 @@ def register(subparsers) -> argparse.ArgumentParser:
             "(<name>_aug<i>.npz; training data, see training/data/warp.py)"
         ),
     )
+    parser.add_argument(
+        "--no-imu",
+        action="store_true",
+        help="write no IMU samples (a D435 without IMU); by default each session carries a simulated "
+        "D435i gyro and accelerometer (docs/simulator.md, 'IMU')",
+    )
+    parser.add_argument(
+        "--standing-start",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="prepend S seconds of standing (the clip's first pose held, the IMU at rest) to each clip: "
+        "the still start in which the tracker estimates the gyro's bias (default: 0; evaluation of IMU "
+        "fusion uses 2)",
+    )
     parser.add_argument("--workers", type=int, default=1, help="processes to import with (default: 1)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
@@ -127,6 +142,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--fps must be positive, got {args.fps}")
     if args.augment < 0:
         raise ValueError(f"--augment must be 0 or more copies per clip, got {args.augment}")
+    if not (args.standing_start >= 0 and args.standing_start < 60):
+        raise ValueError(f"--standing-start must be 0 to 60 seconds, got {args.standing_start}")
     joints = parse_joint_map(args.joints)
     files = collect_bvh_files(args.inputs)
     if args.split != "all":
@@ -153,6 +170,8 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         mirror=args.mirror,
         augment=args.augment,
+        imu=not args.no_imu,
+        standing_start=args.standing_start,
     )
     summary = report.summary()
     out = pathlib.Path(args.out)

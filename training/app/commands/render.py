@@ -13,7 +13,8 @@ def register(subparsers) -> argparse.ArgumentParser:
             "Render what the waist camera would record for SESSION: textured floor, shoes, trouser legs, "
             "shaded coloured markers, lighting and exposure changes, motion blur, RealSense-like depth "
             "noise and holes. Writes a recording folder (or a single .npz when RECORDING ends with .npz) "
-            "with the ground-truth marker positions and visibility. See docs/vision.md."
+            "with the ground-truth marker positions and visibility, and the session's IMU samples where it "
+            "has them. See docs/vision.md."
         ),
     )
     parser.add_argument("session", help="session file (.npz) from the simulator or the BVH importer")
@@ -40,8 +41,8 @@ def run(args: argparse.Namespace) -> int:
     from training.data.session import load_session
     from training.sim.render import RenderConfig, ground_truth, render_frames, session_window
 
-    session = load_session(args.session)
-    session = session_window(session, args.start, args.seconds)
+    session = session_window(load_session(args.session), args.start, args.seconds)  # IMU samples windowed too
+    imu = {k: session[k] for k in ("imu_time", "gyro", "accel", "T_camera_imu") if k in session}
     config = RenderConfig(seed=args.seed)
     if args.no_blur:
         config = dataclasses.replace(config, exposure_s=0.0)
@@ -51,8 +52,14 @@ def run(args: argparse.Namespace) -> int:
     width, height = (int(v) for v in session["image_size"])
     pixels, disc = [], []
     with RecordingWriter(
-        args.out, session["intrinsics"], (width, height), colour_format=".jpg" if args.jpeg else ".png"
+        args.out,
+        session["intrinsics"],
+        (width, height),
+        colour_format=".jpg" if args.jpeg else ".png",
+        T_camera_imu=imu.get("T_camera_imu"),
     ) as writer:
+        if imu:
+            writer.add_imu(imu["imu_time"], imu["gyro"], imu["accel"])
         frames = render_frames(session, config)
         for i, frame in enumerate(tqdm(frames, total=n, desc=f"render {args.session}", unit="frame")):
             writer.add(frame.colour, frame.depth, session["timestamps"][i], session["floor_normal_camera"][i])
@@ -62,7 +69,9 @@ def run(args: argparse.Namespace) -> int:
         gt.update({f"session.{k}": v for k, v in session.items()})
         path = writer.close(gt)
     visible = gt["marker_visible"]
+    with_imu = f", {len(imu['imu_time'])} IMU samples" if imu else ""
     print(
-        f"wrote {path}: {n} frames {width}x{height}; markers visible in {visible.mean():.1%} of marker-frames"
+        f"wrote {path}: {n} frames {width}x{height}{with_imu}; "
+        f"markers visible in {visible.mean():.1%} of marker-frames"
     )
     return 0

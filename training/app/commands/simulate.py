@@ -34,6 +34,20 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="label heading low-pass window in frames (0 = raw heading, the default; ~28 = one gait cycle)",
     )
     parser.add_argument(
+        "--no-imu",
+        action="store_true",
+        help="write no IMU samples (a D435 without IMU); by default each session carries a simulated D435i "
+        "gyro and accelerometer (docs/simulator.md, 'IMU')",
+    )
+    parser.add_argument(
+        "--standing-start",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="hold each session's first pose for S seconds before it (a still start, the IMU at rest: the "
+        "tracker estimates the gyro's bias there; default: 0)",
+    )
+    parser.add_argument(
         "--no-plot", dest="plot", action="store_false", help="do not write DIR/summary.png (a preview figure)"
     )
     parser.set_defaults(func=run)
@@ -106,7 +120,15 @@ def run(args: argparse.Namespace) -> int:
     totals = dict.fromkeys(SEGMENT_NAMES, 0.0)
     counts = {foot: {"3": 0.0, "2": 0.0, "fewer": 0.0} for foot in ("left", "right")}
     frames = 0
-    stream = iter_sessions(args.minutes, args.seed, args.fps, sessions, args.smoothing_window)
+    stream = iter_sessions(
+        args.minutes,
+        args.seed,
+        args.fps,
+        sessions,
+        args.smoothing_window,
+        imu=not args.no_imu,
+        standing_start=args.standing_start,
+    )
     first = None
     for i, session in enumerate(tqdm(stream, total=sessions, desc="simulate", unit="session")):
         path = save_session(out / f"sim_{args.seed}_{i:03d}.npz", session)

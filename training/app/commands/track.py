@@ -35,6 +35,12 @@ def register(subparsers) -> argparse.ArgumentParser:
     )
     parser.add_argument("--no-video", action="store_true", help="skip track.mp4")
     parser.add_argument(
+        "--no-imu",
+        action="store_true",
+        help="track from vision only, ignoring the input's IMU samples (by default an input with IMU "
+        "samples, a D435i's, is tracked with IMU fusion and, without --checkpoint, the shipped IMU model)",
+    )
+    parser.add_argument(
         "--standing-seconds",
         type=float,
         default=1.0,
@@ -119,7 +125,8 @@ def run(args: argparse.Namespace) -> int:
         raise FileNotFoundError(f"{path}: no such session or recording")
     if args.mount is not None:
         L.Mount.parse(args.mount)  # a bad --mount is refused before the model loads
-    model = L.load_model(args.checkpoint)
+    if args.checkpoint is not None:
+        L.load_model(args.checkpoint)  # a bad --checkpoint is refused before the input is read
     colour_frames = None
     recording_only = [
         flag
@@ -197,6 +204,15 @@ def run(args: argparse.Namespace) -> int:
     warning = rate_warning(session, str(path))
     if warning:
         print(warning, file=sys.stderr)
+    imu = not args.no_imu and "imu_time" in session
+    model = L.load_model(args.checkpoint, imu=imu)
+    if imu:
+        print(
+            f"IMU: {len(session['imu_time'])} samples fused (gravity, gyro heading"
+            + (", and the model's IMU inputs)" if model[2].imu else ")")
+        )
+    elif "imu_time" in session:
+        print("IMU: ignored (--no-imu): vision only")
 
     on_frame = None
     stream = None
@@ -208,7 +224,7 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     try:
-        tracker, result = track_session(session, model, on_frame)
+        tracker, result = track_session(session, model, on_frame, imu=imu)
     finally:
         if stream is not None:
             stream.close()
@@ -229,11 +245,14 @@ def run(args: argparse.Namespace) -> int:
         source=str(path),
         colour_frames=colour_frames,
         video=not args.no_video,
+        imu=imu,
     )
+    if imu:
+        print(f"IMU valid in {np.mean(result['imu_valid']):.1%} of frames (vision only in the others)")
     seen = np.mean(result["fit_kind"] > 0, axis=0)
     print(f"feet seen (left, right): {seen[0]:.1%}, {seen[1]:.1%} of frames")
     if has_truth(session):
-        report = evaluation(session, result)
+        report = evaluation(session, result, imu=imu)
         tr = report["trajectory"]
         for name, c in report["classes"].items():
             if c["frames"]:
@@ -243,7 +262,8 @@ def run(args: argparse.Namespace) -> int:
                 )
         print(
             f"  trajectory: ATE {tr['ate_m']:.2f} m, RTE(10 s) {tr['rte_10s_m']:.2f} m, "
-            f"drift {tr['drift_pct']:.1f} % of {tr['distance_m']:.1f} m"
+            f"drift {tr['drift_pct']:.1f} % of {tr['distance_m']:.1f} m, heading "
+            f"{tr['heading_drift_deg_per_min']:.2f} deg/min"
         )
     for key, p in written.items():
         if not key.startswith("plot"):

@@ -71,6 +71,14 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "heel stood still): on in the default and quick presets, as in the shipped model; --no-odometry "
         "turns it off",
     )
+    model.add_argument(
+        "--imu",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="also take the per-frame IMU summary of the tracker's IMU fusion (llt_jax._imu) as an input "
+        "stream: a model for recordings with a D435i's IMU (sessions without IMU train it as IMU-less "
+        "windows); off by default",
+    )
     dist = parser.add_argument_group(
         "multi-host (jax.distributed); data-parallel over local devices is automatic"
     )
@@ -146,6 +154,7 @@ def run(args: argparse.Namespace) -> int:
         "mlp_hidden",
         "frame_differences",
         "odometry",
+        "imu",
     )
     sizes = {k: getattr(args, k) for k in size_keys if getattr(args, k) is not None}
     stored = stored_configs(args.out) if args.resume else None
@@ -182,9 +191,14 @@ def run(args: argparse.Namespace) -> int:
     if not sessions:
         raise ValueError(f"no readable sessions in {' '.join(args.data)}")
     train_idx, val_idx = split_by_session(names, args.val_fraction, config.seed)
-    train_frames = frames_from_sessions([sessions[i] for i in train_idx], [names[i] for i in train_idx])
+    imu = bool(model_config.imu)
+    train_frames = frames_from_sessions(
+        [sessions[i] for i in train_idx], [names[i] for i in train_idx], imu=imu
+    )
     val_frames = (
-        frames_from_sessions([sessions[i] for i in val_idx], [names[i] for i in val_idx]) if val_idx else None
+        frames_from_sessions([sessions[i] for i in val_idx], [names[i] for i in val_idx], imu=imu)
+        if val_idx
+        else None
     )
     is_main = jax.process_index() == 0
     if is_main:

@@ -42,6 +42,8 @@ def session_from_bvh(
     rig=None,
     mirror: bool = False,
     augment: int = 0,
+    imu: Any = "default",
+    standing_start: float = 0.0,
 ) -> tuple[dict[str, np.ndarray], BvhMotion]:
     """Read one BVH file and build its session (the simulator's camera, shoe markers and noise model).
 
@@ -50,7 +52,10 @@ def session_from_bvh(
     (`training.data.mirror`: left and right swapped, labels exact) with its own draw of rig and markers.
     With `augment` = i > 0, the i-th time-warped and body-scaled copy (`training.data.warp.draw_warp`, drawn
     from the clip's cadence; labels exact), again with its own draws; `source` records the factors.
-    Returns the session dict (validated, format 1; `training.data.session.save_session` writes it) and the
+    `imu`: the simulated IMU (`training.sim.imu.ImuConfig`; "default" for its defaults, None for none).
+    `standing_start`: seconds of standing prepended to the clip (its first pose held, segment "stand", the
+    IMU at rest): the still start a wearer makes, in which the tracker estimates the gyro's bias.
+    Returns the session dict (validated, format 2; `training.data.session.save_session` writes it) and the
     motion.
     """
     from llt_jax._markers import shoe_template
@@ -75,13 +80,34 @@ def session_from_bvh(
         from training.data.mirror import mirror_motion
 
         motion = mirror_motion(motion)
+    rest_until = None
+    if standing_start > 0:
+        from training.data.session import with_standing_start
+
+        motion, rest_until = with_standing_start(motion, standing_start)
     rig = sample_rig(rng) if rig is None else rig
     template = shoe_template(motion.subject["foot_length"], motion.subject["ankle_height"], rng=rng)
     source = dict(motion.source)
     source["seed"] = int(seed)
     source["sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
+    if standing_start > 0:
+        source["standing_start_s"] = float(standing_start)
+    if imu == "default":
+        from training.sim.imu import ImuConfig
+
+        imu = ImuConfig()
+    if imu is not None:
+        source["imu"] = dataclasses.asdict(imu)
     session = build_session(
-        motion, rig, template, rng, smoothing_window=smoothing_window, source=source, noise=noise
+        motion,
+        rig,
+        template,
+        rng,
+        smoothing_window=smoothing_window,
+        source=source,
+        noise=noise,
+        imu=imu,
+        rest_until=rest_until,
     )
     session["toes_world"] = motion.toes_world.astype(np.float32)
     validate_session(session, name=str(path))
@@ -207,12 +233,15 @@ def import_files(
     progress: bool = True,
     mirror: bool = False,
     augment: int = 0,
+    imu: bool = True,
+    standing_start: float = 0.0,
 ) -> ImportReport:
     """Import BVH files into session files `out_dir/<file stem>.npz`; bad files are reported and skipped.
 
     With `mirror`, each clip's mirror image is written too (`<file stem>_mirrored.npz`). With `augment` = N,
-    N time-warped, body-scaled copies of each (`<file stem>[_mirrored]_aug<i>.npz`, i = 1..N).
-    `workers` > 1 imports in that many processes (spawned; each imports JAX and compiles the label
+    N time-warped, body-scaled copies of each (`<file stem>[_mirrored]_aug<i>.npz`, i = 1..N). `imu`:
+    simulated IMU samples in every session (`training.sim.imu`); `standing_start`: seconds of standing
+    before each clip (`session_from_bvh`). `workers` > 1 imports in that many processes (spawned; each imports JAX and compiles the label
     function once, so it pays off only for large batches on idle cores). Progress is a tqdm bar on
     stderr when `progress`.
     """
@@ -229,6 +258,8 @@ def import_files(
         "units": units,
         "up": up,
         "smoothing_window": smoothing_window,
+        "standing_start": float(standing_start),
+        **({} if imu else {"imu": None}),
     }
     taken: set[str] = set()
     jobs = [(str(f), str(out_dir / _output_name(pathlib.Path(f), taken)), options) for f in files]
