@@ -140,7 +140,7 @@ def _batch(
         q=q,
         fit_kind=fit_kind,
         marker_visible=marker_visible,
-        imu_valid=None if imu is None else imu.valid,
+        imu_valid=jnp.zeros(T, bool) if imu is None else imu.valid,
     )
 
 

@@ -315,7 +315,7 @@ class TrackerFrame(NamedTuple):
     marker_visible: Array
     """Shape: (2, 3) bool."""
     imu_valid: Array | None = None
-    """Shape: () bool. This frame fused valid IMU data (None for a tracker without IMU)."""
+    """Shape: () bool. This frame fused valid IMU data (always False for a tracker without IMU)."""
 
 
 def init_state(tracker: Tracker, time: ArrayLike = 0.0, device: jax.Device | None = None) -> TrackerState:
@@ -577,7 +577,7 @@ def _step(
         q=q,
         fit_kind=fit_kind,
         marker_visible=jnp.asarray(marker_visible, bool),
-        imu_valid=None if imu is None else imu.valid,
+        imu_valid=jnp.zeros((), bool) if imu is None else imu.valid,
     )
     return new_state, out
 
