@@ -105,14 +105,12 @@ class StreamingTracker:
         extra = ()
         if self.tracker.imu:
             pending, self._imu_pending = self._imu_pending, []
-            if pending:
+            if len(pending) > 1:  # a dropped frame's samples, then this frame's
                 from ._imu import check_samples
 
                 parts = [check_samples(*p) for p in pending]
-                imu = tuple(np.concatenate([p[k] for p in parts]) for k in range(3))
-            else:
-                imu = (None, None, None)
-            extra = self._imu_packer.pack(timestamp, *imu)
+                pending = [tuple(np.concatenate([p[k] for p in parts]) for k in range(3))]
+            extra = self._imu_packer.pack(timestamp, *(pending[0] if pending else (None, None, None)))
         self.state, out = self._step(
             self.state, *_canonical(markers, marker_visible, floor_normal_camera, t), *extra
         )

@@ -288,7 +288,8 @@ def build_session(
       rig, template, rng, noise: as for `training.sim.observe.observe`.
       smoothing_window: 0 for raw-heading labels (the default); > 1 low-passes the heading over that many
         frames (about one gait cycle, e.g. 28 at 25 fps); `label_heading` records which.
-      source: provenance (dict or JSON string), stored as JSON with `smoothing_window` added.
+      source: provenance (dict or JSON string), stored as JSON with `smoothing_window` added (and the IMU's
+        settings and the standing start's length, where given).
       imu: the simulated IMU's rates and errors (`training.sim.imu.ImuConfig`); None for a session without
         IMU (a D435). Its noise is drawn from a generator spawned from `rng` after the observation, so the
         markers are the same with and without it.
@@ -303,6 +304,10 @@ def build_session(
     if not isinstance(provenance, dict):
         provenance = {"source": provenance}
     provenance["smoothing_window"] = int(smoothing_window)
+    if imu is not None:
+        provenance["imu"] = dataclasses.asdict(imu)
+    if rest_until is not None:
+        provenance["standing_start_s"] = float(rest_until)
     session = {
         "format_version": np.asarray(FORMAT_VERSION, np.int32),
         "fps": np.asarray(fps, np.float32),

@@ -64,10 +64,6 @@ def simulate_session(
     rest_until = None
     if standing_start > 0:
         motion, rest_until = with_standing_start(motion, standing_start)
-        source["standing_start_s"] = float(standing_start)
-    imu_config = ImuConfig() if imu else None
-    if imu_config is not None:
-        source["imu"] = dataclasses.asdict(imu_config)
     return build_session(
         motion,
         rig,
@@ -76,7 +72,7 @@ def simulate_session(
         smoothing_window=smoothing_window,
         source=source,
         noise=noise,
-        imu=imu_config,
+        imu=ImuConfig() if imu else None,
         rest_until=rest_until,
     )
 

@@ -113,16 +113,7 @@ def session_imu(session: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray,
     return np.asarray(out.summary[:t]), np.asarray(out.valid[:t]), up_camera.astype(np.float32)
 
 
-def _imu_frames(*args):
-    from llt_jax._imu import imu_frames
-
-    global _IMU_FRAMES_JIT
-    if _IMU_FRAMES_JIT is None:
-        _IMU_FRAMES_JIT = jax.jit(imu_frames)
-    return _IMU_FRAMES_JIT(*args)
-
-
-_IMU_FRAMES_JIT = None
+_imu_frames = jax.jit(llt_jax._imu.imu_frames)  # compiled on first use, once per session length bucket
 
 
 def frames_from_sessions(

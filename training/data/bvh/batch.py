@@ -23,6 +23,7 @@ import numpy as np
 from kinematics import read_bvh
 from llt_jax._camera import CAMERA_FPS
 from training.data.bvh.motion import BvhMotion, motion_from_clip
+from training.sim.imu import ImuConfig
 
 
 def clip_seed(seed: int, name: str) -> np.random.Generator:
@@ -42,7 +43,7 @@ def session_from_bvh(
     rig=None,
     mirror: bool = False,
     augment: int = 0,
-    imu: Any = "default",
+    imu: ImuConfig | None = ImuConfig(),  # noqa: B008 (frozen: one shared default is fine)
     standing_start: float = 0.0,
 ) -> tuple[dict[str, np.ndarray], BvhMotion]:
     """Read one BVH file and build its session (the simulator's camera, shoe markers and noise model).
@@ -52,7 +53,7 @@ def session_from_bvh(
     (`training.data.mirror`: left and right swapped, labels exact) with its own draw of rig and markers.
     With `augment` = i > 0, the i-th time-warped and body-scaled copy (`training.data.warp.draw_warp`, drawn
     from the clip's cadence; labels exact), again with its own draws; `source` records the factors.
-    `imu`: the simulated IMU (`training.sim.imu.ImuConfig`; "default" for its defaults, None for none).
+    `imu`: the simulated IMU (`training.sim.imu.ImuConfig`; None for none).
     `standing_start`: seconds of standing prepended to the clip (its first pose held, segment "stand", the
     IMU at rest): the still start a wearer makes, in which the tracker estimates the gyro's bias.
     Returns the session dict (validated, format 2; `training.data.session.save_session` writes it) and the
@@ -90,14 +91,6 @@ def session_from_bvh(
     source = dict(motion.source)
     source["seed"] = int(seed)
     source["sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
-    if standing_start > 0:
-        source["standing_start_s"] = float(standing_start)
-    if imu == "default":
-        from training.sim.imu import ImuConfig
-
-        imu = ImuConfig()
-    if imu is not None:
-        source["imu"] = dataclasses.asdict(imu)
     session = build_session(
         motion,
         rig,
