@@ -94,7 +94,12 @@ def _batch(
         idx = end + offsets
         extra = {"imu": padded_imu[idx][None], "imu_valid": padded_imu_valid[idx][None]} if with_imu else {}
         return tracker.apply_fn(
-            tracker.params, padded[idx][None], padded_visible[idx][None], last_only=True, **extra
+            tracker.params,
+            padded[idx][None],
+            padded_visible[idx][None],
+            last_only=True,
+            **extra,
+            **tracker.model_inputs(),
         )[0, -1]
 
     labels = jax.lax.map(last, ends, batch_size=chunk)

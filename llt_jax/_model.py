@@ -72,6 +72,11 @@ class LLTConfig:
     imu: bool = False
     """Also take the per-frame IMU summary (`llt_jax._imu`, N_IMU numbers and a valid flag per frame): it
     is embedded and added to the fused streams before the fusion blocks (zero where not valid)."""
+    rate_input: bool = False
+    """Also take the camera's frame interval in model frames (1 at the model's rate, 2 for a 15 fps camera
+    under a 30 fps model, 1.2 for 25 fps; `llt_jax.resampling`): it is embedded and added to the fused
+    streams, and the model predicts the motion over that interval from the newest frame, the label at
+    the camera's own rate (trained on windows emulated at those rates, `training.data.windows`)."""
     label_scale: tuple[float, float, float] = (1.0, 1.0, 0.05)
 
     def __post_init__(self):
@@ -171,7 +176,7 @@ class Block(nnx.Module):
         qkv = self.qkv(self.norm1(x)).reshape(*lead, n, s, 3, self.heads, d // self.heads)
         # Streams become a batch axis of the attention: (..., S, N, H, Dh).
         q, k, v = (jnp.moveaxis(qkv[..., i, :, :], -4, -3) for i in range(3))
-        if last_only:
+        if last_only:  # projecting only this query measured no faster (benchmarks/model_ideas.py)
             q, x, n = q[..., -1:, :, :], x[..., -1:, :, :], 1
         mask = None if key_mask is None else jnp.moveaxis(key_mask, -1, -2)
         y = _masked_attention(q, k, v, mask)
@@ -251,6 +256,8 @@ class LowerLimbTransformer(nnx.Module):
         d = 2 * c.d_foot
         if c.imu:
             self.imu_embed = StackedLinear(1, N_IMU + 1, d, rngs=rngs)
+        if c.rate_input:
+            self.rate_embed = StackedLinear(1, 1, d, rngs=rngs)
         self.fusion_blocks = nnx.List(
             [Block(1, d, c.heads, c.ffn_factor, rngs=rngs) for _ in range(c.fusion_layers)]
         )
@@ -265,11 +272,13 @@ class LowerLimbTransformer(nnx.Module):
         last_only: bool = False,
         imu: Array | None = None,
         imu_valid: Array | None = None,
+        frame_interval: Array | None = None,
     ) -> Array:
         """With `last_only` the output is (..., 1, 3), the last frame's, computed without the other frames'
         fusion queries and heads (streaming inference; same values as the full output's last frame).
         `imu` (..., N, N_IMU) and `imu_valid` (..., N) bool: the IMU summary, for a model with `imu`
-        (None: no IMU in any frame)."""
+        (None: no IMU in any frame). `frame_interval` (...,): the camera's frame interval in model
+        frames, for a model with `rate_input` (None: 1, the model's own rate)."""
         c = self.config
         assert features.shape[-3:] == (c.window, 2, N_FEATURES), features.shape
         assert visible.shape == features.shape[:-1], (visible.shape, features.shape)
@@ -300,6 +309,10 @@ class LowerLimbTransformer(nnx.Module):
             ok = imu_valid.astype(bool)[..., None]
             u = jnp.concatenate([jnp.where(ok, imu.astype(jnp.float32), 0.0), ok.astype(jnp.float32)], -1)
             z = z + jnp.where(ok[..., None], self.imu_embed(u[..., None, :]), 0.0)
+        if c.rate_input:  # 0 at the model's own rate
+            extra = jnp.zeros(lead, jnp.float32) if frame_interval is None else frame_interval - 1.0
+            extra = jnp.broadcast_to(jnp.reshape(extra, (*lead, 1, 1, 1)), (*lead, n, 1, 1))
+            z = z + self.rate_embed(extra.astype(jnp.float32))
         blocks = list(self.fusion_blocks)
         if last_only and not blocks:
             z = z[..., -1:, :, :]
@@ -334,9 +347,15 @@ def make_apply(graphdef: nnx.GraphDef) -> ApplyFn:
         last_only: bool = False,
         imu: Array | None = None,
         imu_valid: Array | None = None,
+        frame_interval: Array | None = None,
     ) -> Array:
         return nnx.merge(graphdef, nnx.State(params))(
-            features, visible, last_only=last_only, imu=imu, imu_valid=imu_valid
+            features,
+            visible,
+            last_only=last_only,
+            imu=imu,
+            imu_valid=imu_valid,
+            frame_interval=frame_interval,
         )
 
     return apply_fn

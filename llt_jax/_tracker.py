@@ -89,6 +89,7 @@ from ._trajectory import integrate_labels
         "plant_feet",
         "contact_config",
         "reach_feet",
+        "model_rate",
     ],
 )
 @dataclasses.dataclass(frozen=True)
@@ -156,6 +157,21 @@ class Tracker:
     """With `plant_feet`: the IK target of a held foot that lies out of the leg's reach is raised until it
     is within it (`kinematics.within_reach`), so the foot keeps its place on the floor (False for a chain
     without a leg table)."""
+    model_rate: bool = False
+    """The model takes the camera's frame interval (`LLTConfig.rate_input`): `frame_interval` is given."""
+
+    @property
+    def frame_interval(self) -> float:
+        """The camera's frame interval in model frames, as a model with `rate_input` takes it: p / q
+        where the window is upsampled (2 at 15 fps for a 30 fps model, 1.2 at 25 fps), else 1 (every
+        k-th frame enters the window, or frame for slot)."""
+        return self.upsample / self.downsample if self.upsample > self.downsample else 1.0
+
+    def model_inputs(self) -> dict[str, Any]:
+        """The model's optional keyword inputs that follow from the tracker (the frame interval)."""
+        if not self.model_rate:
+            return {}
+        return {"frame_interval": jnp.full((1,), self.frame_interval, jnp.float32)}
 
     @property
     def max_slots(self) -> int:
@@ -304,6 +320,7 @@ def make_tracker(
         plant_feet=bool(plant_feet),
         contact_config=kin.ContactConfig() if contact_config is None else contact_config,
         reach_feet=reach_feet,
+        model_rate=bool(getattr(config, "rate_input", False)),
     )
 
 
@@ -627,7 +644,12 @@ def _step(
         imu_window, imu_window_valid = imu_window[:, 0], imu_window_valid[:, 0]
         model_imu = {"imu": imu_window[None], "imu_valid": imu_window_valid[None]}
     labels = tracker.apply_fn(
-        tracker.params, window[None], window_visible[None], last_only=True, **model_imu
+        tracker.params,
+        window[None],
+        window_visible[None],
+        last_only=True,
+        **model_imu,
+        **tracker.model_inputs(),
     )[0, -1]
     omega = labels[2] * tracker.model_fps
     imu_offset = None

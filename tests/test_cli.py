@@ -46,6 +46,8 @@ def test_bad_argument_is_an_error_without_traceback(capsys):
         ("--max-steps", "0", "--max-steps must be a positive number"),
         ("--drift-weight", "-0.5", "--drift-weight must be zero or more"),
         ("--val-fraction", "1", "--val-fraction must be in [0, 1)"),
+        ("--rates", "-15", "--rates must be positive frame rates, got -15"),
+        ("--rate-fraction", "1.5", "--rate-fraction must be in [0, 1], got 1.5"),
     ],
 )
 def test_train_refuses_numbers_no_run_can_use(tmp_path, capsys, flag, value, message):
@@ -57,3 +59,16 @@ def test_train_refuses_numbers_no_run_can_use(tmp_path, capsys, flag, value, mes
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
     assert not (tmp_path / "run").exists()
+
+
+def test_train_init_is_refused_with_resume_and_with_another_model_size(tmp_path, capsys):
+    base = ["train", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "run"), "--init", "shipped"]
+    assert cli.main([*base, "--resume"]) == 2
+    assert "--init starts a new run and --resume continues one" in capsys.readouterr().err
+    assert cli.main([*base, "--d-foot", "32"]) == 2
+    err = capsys.readouterr().err
+    assert (
+        "--init shipped holds another model (d_foot: --init's 64, given 32)" in err and "Traceback" not in err
+    )
+    assert cli.main([*base[:-1], str(tmp_path / "nothing")]) == 2
+    assert f"--init {tmp_path / 'nothing'}: not a checkpoint" in capsys.readouterr().err

@@ -227,6 +227,11 @@ def test_rate_warning_only_where_most_slots_are_interpolated():
         assert rate_warning({"fps": np.asarray(fps)}, "x") is None, fps
     for fps in (15.0, 6.0):
         assert f"runs at {fps:g} fps" in rate_warning({"fps": np.asarray(fps)}, "x")
+    # a model with the camera's frame interval as an input was trained down to 15 fps
+    for fps in (15.0, 25.0, 30.0, 60.0):
+        assert rate_warning({"fps": np.asarray(fps)}, "x", rate_input=True) is None, fps
+    for fps in (10.0, 6.0):
+        assert "trained for 14.7 fps and more" in rate_warning({"fps": np.asarray(fps)}, "x", rate_input=True)
 
 
 def test_camera_panel_turns_forward_up():

@@ -358,3 +358,29 @@ def test_a_streams_compiled_step_goes_with_its_tracker(session):
     del tracker, a, b
     gc.collect()
     assert ref() is None
+
+
+def test_a_rate_input_model_gets_the_cameras_frame_interval_in_step_and_batch():
+    """A model with `rate_input` is given the camera's frame interval in model frames (2 at 15 fps, 1.2
+    at 25, 1 at 30 and 60): the same in step and batch, and it reaches the model."""
+    import dataclasses
+
+    config = L.LLTConfig(d_foot=16, heads=2, mlp_hidden=16, rate_input=True)
+    apply_fn, params = L.init_model(config, jax.random.key(0))
+    s = simulate_session(4, 0.05, fps=15.0)
+    expected = {15.0: 2.0, 25.0: 1.2, 30.0: 1.0, 60.0: 1.0}
+    for fps, interval in expected.items():
+        t = L.make_tracker(s["template"], s["T_waist_camera"], fps=fps, model=(apply_fn, params, config))
+        assert t.model_rate and t.frame_interval == pytest.approx(interval)
+    tracker = L.make_tracker(s["template"], s["T_waist_camera"], fps=15.0, model=(apply_fn, params, config))
+    args = (s["markers"], s["marker_visible"], s["floor_normal_camera"])
+    batch = L.track_batch(tracker, *args, s["timestamps"], legs=False)
+    state, labels = L.init_state(tracker), []
+    for i, t in enumerate(s["timestamps"] - s["timestamps"][0]):
+        state, out = L.tracker_step(tracker, state, *(a[i] for a in args), t)
+        labels.append(np.asarray(out.labels))
+    np.testing.assert_allclose(np.stack(labels), batch.labels, atol=2e-5)
+    without = L.track_batch(
+        dataclasses.replace(tracker, model_rate=False), *args, s["timestamps"], legs=False
+    )
+    assert np.abs(np.asarray(without.labels) - np.asarray(batch.labels)).max() > 1e-4

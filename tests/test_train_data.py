@@ -6,6 +6,8 @@ known speed and turn rate, so its labels are exact; other test files import it f
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -192,3 +194,122 @@ def test_split_keeps_every_copy_of_a_clip_on_one_side():
     assert not val_clips & {clip_of(names[i]) for i in train_idx}
     assert any(c.startswith("real/") for c in val_clips)
     assert split_by_session(names, 0.15, seed=3) == (train_idx, val_idx)  # deterministic
+
+
+def _camera_frame(x30, v30, position):
+    """The test's camera: a frame at a 30 fps position, linear between the two data frames around it
+    where both saw the foot, else the nearer one's (invisible: zeros)."""
+    lo = int(np.floor(position + 1e-9))
+    f = position - lo
+    if f < 1e-6:
+        return x30[lo], v30[lo]
+    hi = lo + 1
+    near = lo if f <= 0.5 else hi
+    both = v30[lo] & v30[hi]
+    x = np.where(both[:, None], x30[lo] + (x30[hi] - x30[lo]) * f, x30[near])
+    return x, v30[near]
+
+
+@pytest.mark.parametrize("fps", [15.0, 25.0])
+def test_emulated_rate_windows_are_the_trackers_windows(fps):
+    """A camera at 15 or 25 fps fed to the tracker's own window (`_push`, frame by frame) fills the same
+    window that `emulate_rate` makes from the 30 fps data, in every phase of the frame pattern."""
+    import types
+
+    from llt_jax._tracker import _push
+    from training.data.windows import RATE_LAG, emulate_rate, rate_patterns
+
+    ((p, q),) = rate_patterns([fps], 30.0)
+    n, frames = 50, 120
+    rng = np.random.default_rng(3)
+    x30 = rng.normal(size=(int(frames * p / q) + 4, 2, 9)).astype(np.float32)
+    v30 = rng.uniform(size=x30.shape[:2]) > 0.3
+    x30 = np.where(v30[..., None], x30, 0.0).astype(np.float32)
+    tracker = types.SimpleNamespace(upsample=p, downsample=q, window=n, max_slots=-(-p // q))
+    push = jax.jit(functools.partial(_push, tracker))
+    window, window_visible = jnp.zeros((n, 2, 9)), jnp.zeros((n, 2), bool)
+    last, last_visible = jnp.zeros((2, 9)), jnp.zeros(2, bool)
+    checked = set()
+    for i in range(frames):
+        x, v = _camera_frame(x30, v30, i * p / q)
+        window, window_visible = push(i, window, window_visible, last, last_visible, x, v)
+        last, last_visible = jnp.asarray(x), jnp.asarray(v)
+        top = (p * i) // q
+        start = top - n + 1 + RATE_LAG  # the data window whose index n - 1 - RATE_LAG is slot `top`
+        if start < 2:
+            continue
+        data = x30[start : start + n][None], v30[start : start + n][None]
+        got, got_visible = emulate_rate(*data, p, q, jnp.asarray([i % q]))
+        keep = slice(3, None)  # the oldest slots read frames from before the data window
+        np.testing.assert_array_equal(np.asarray(got_visible[0, keep]), np.asarray(window_visible[keep]))
+        np.testing.assert_allclose(np.asarray(got[0, keep]), np.asarray(window[keep]), atol=1e-5)
+        checked.add(i % q)
+    assert checked == set(range(q))
+
+
+def test_emulate_rates_lags_the_labels_of_the_emulated_windows_only():
+    from training.data.windows import RATE_LAG, emulate_rate, emulate_rates, rate_patterns
+
+    b, n = 64, 50
+    rng = np.random.default_rng(0)
+    feats = jnp.asarray(rng.normal(size=(b, n, 2, 9)), jnp.float32)
+    vis = jnp.ones((b, n, 2), bool)
+    labels = jnp.asarray(rng.normal(size=(b, n, 3)), jnp.float32)
+    valid, dt = jnp.ones((b, n), bool), jnp.full((b, n), 1 / 30, jnp.float32)
+    patterns = rate_patterns([15.0, 25.0, 60.0], 30.0)
+    assert patterns == ((2, 1), (6, 5))  # 60 fps: every other frame, nothing to emulate
+    (f, _, imu, _), (lab, val, _), interval = emulate_rates(
+        jax.random.key(1), (feats, vis, None, None), (labels, valid, dt), patterns, 0.5
+    )
+    assert imu is None
+    changed = np.asarray(jnp.any(f != feats, axis=(1, 2, 3)))
+    assert 0.3 < changed.mean() < 0.7  # about half the windows
+    lagged = np.asarray(~val[:, 0])
+    np.testing.assert_array_equal(lagged, changed)
+    np.testing.assert_array_equal(np.asarray(lab[lagged, RATE_LAG:]), np.asarray(labels[lagged, :-RATE_LAG]))
+    np.testing.assert_array_equal(np.asarray(lab[~lagged]), np.asarray(labels[~lagged]))
+    np.testing.assert_allclose(np.unique(np.asarray(interval[changed])), [1.2, 2.0], rtol=1e-6)
+    np.testing.assert_array_equal(np.asarray(interval[~changed]), 1.0)
+    # camera targets (a model with rate_input): the mean label over a camera frame interval
+    (f2, *_), (cam, cam_valid, _), interval2 = emulate_rates(
+        jax.random.key(1), (feats, vis, None, None), (labels, valid, dt), patterns, 0.5, camera_targets=True
+    )
+    np.testing.assert_array_equal(np.asarray(f2), np.asarray(f))
+    np.testing.assert_array_equal(np.asarray(interval2), np.asarray(interval))
+    fifteen_rows = np.flatnonzero(np.asarray(interval) == 2.0)
+    for row in fifteen_rows[:3]:
+        want = labels[row]
+        # output slot k is data position k - 1: a frame's slot (odd k) and the one it interpolates
+        # before it (even k) move by the labels from that frame over two data frames
+        for k in range(3, n - 1, 2):
+            np.testing.assert_allclose(cam[row, k], 0.5 * (want[k - 1] + want[k]), atol=1e-6)
+            np.testing.assert_allclose(cam[row, k - 1], 0.5 * (want[k - 1] + want[k]), atol=1e-6)
+    twentyfive = np.asarray(interval) == np.float32(1.2)
+    assert not np.asarray(cam_valid[twentyfive, 0]).any() and np.asarray(cam_valid[twentyfive, 2:]).all()
+    np.testing.assert_array_equal(np.asarray(cam[~changed]), np.asarray(labels[~changed]))
+    # at 15 fps every other slot of a fully visible window is the mean of its neighbours
+    fifteen, _ = emulate_rate(feats, vis, 2, 1, jnp.zeros(b, jnp.int32))
+    mid = 0.5 * (fifteen[:, 1:-2:2] + fifteen[:, 3::2])
+    np.testing.assert_allclose(np.asarray(fifteen[:, 2:-1:2]), np.asarray(mid), atol=1e-5)
+
+
+def test_fine_tuning_weights_add_a_new_input_at_zero():
+    """`merge_init`: the given model's weights, and zeros for a new input's embedding, so that the new
+    model (with `rate_input`) starts with the given model's output at every frame interval."""
+    from training.learn.train import merge_init
+
+    small = dict(d_foot=16, heads=2, mlp_hidden=16)
+    apply_old, old = llt_jax.init_model(llt_jax.LLTConfig(**small), jax.random.key(0))
+    apply_new, fresh = llt_jax.init_model(llt_jax.LLTConfig(**small, rate_input=True), jax.random.key(1))
+    params, added = merge_init(fresh, old)
+    assert added == ["['rate_embed']['bias']", "['rate_embed']['kernel']"]
+    rng = np.random.default_rng(0)
+    x = jnp.asarray(rng.normal(size=(3, 50, 2, 9)), jnp.float32)
+    v = jnp.asarray(rng.uniform(size=(3, 50, 2)) < 0.8)
+    want = apply_old(old, x, v)
+    got = apply_new(params, x, v, frame_interval=jnp.asarray([1.0, 1.2, 2.0]))
+    np.testing.assert_allclose(np.asarray(got), np.asarray(want), atol=1e-6)
+    with pytest.raises(ValueError, match="another model size"):
+        merge_init(llt_jax.init_model(llt_jax.LLTConfig(d_foot=32, heads=2), jax.random.key(0))[1], old)
+    with pytest.raises(ValueError, match="parameters this model has not"):
+        merge_init(old, fresh)

@@ -106,17 +106,21 @@ def set_mount(session: dict[str, np.ndarray], mount: str | None) -> str | None:
     return text
 
 
-def rate_warning(session: Mapping[str, np.ndarray], name: str, model_fps: float = MODEL_FPS) -> str | None:
-    """A warning where the session's rate is under three quarters of the model's, else None. The tracker
-    resamples any rate to the model's (`llt_jax.resampling`), but below that many of the window's slots
-    are interpolated between frames the model never saw apart, and the errors grow (docs/training.md)."""
+def rate_warning(
+    session: Mapping[str, np.ndarray], name: str, model_fps: float = MODEL_FPS, rate_input: bool = False
+) -> str | None:
+    """A warning where the session's rate is lower than the model serves well, else None. The tracker
+    resamples any rate to the model's (`llt_jax.resampling`); a model without `rate_input` saw no
+    interpolated slots in training, and under three quarters of its rate its errors grow; a model with
+    `rate_input` (the shipped one) was trained for cameras down to half its rate (docs/training.md)."""
     fps = float(session["fps"])
-    if fps >= 0.75 * model_fps:
+    lowest = 0.49 * model_fps if rate_input else 0.75 * model_fps
+    if fps >= lowest:
         return None
     return (
-        f"warning: {name} runs at {fps:g} fps; the shipped model was trained at {model_fps:g} fps, and the "
-        f"tracker fills its window at that rate with slots interpolated between your frames; expect larger "
-        f"errors than at {model_fps:g} fps (docs/training.md, 'Other camera rates')"
+        f"warning: {name} runs at {fps:g} fps; the model was trained for {lowest:.3g} fps and more (it runs "
+        f"at {model_fps:g} fps), and the tracker fills its window at that rate with slots interpolated "
+        f"between your frames; expect larger errors (docs/training.md, 'Other camera rates')"
     )
 
 

@@ -19,6 +19,8 @@ whole windows, so that the model also learns to do without it.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import math
 import os
 import pathlib
 import re
@@ -181,6 +183,20 @@ class AugmentConfig:
     """Probability, per window, of hiding the IMU for one burst of frames (windows with IMU data)."""
     imu_off: float = 0.15
     """Probability, per window, of no IMU at all (the model must also do without)."""
+    rates: tuple[float, ...] = ()
+    """Camera rates (fps) below the data's whose windows are emulated (`emulate_rates`): a window is
+    turned into what the tracker's resampling (`llt_jax.resampling`) makes of a camera at one of these
+    rates, so that the model learns the interpolated slots of a 15 or 25 fps camera. () = off."""
+    rate_fraction: float = 0.5
+    """Probability, per window, of one of `rates` (drawn evenly); the rest stay at the data's rate."""
+
+    def __post_init__(self):
+        # a JSON round trip gives a list; a static jit argument must be hashable
+        object.__setattr__(self, "rates", tuple(float(r) for r in self.rates))
+        if any(not (math.isfinite(r) and r > 0) for r in self.rates):
+            raise ValueError(f"AugmentConfig: rates must be positive frame rates, got {self.rates}")
+        if not 0.0 <= self.rate_fraction <= 1.0:
+            raise ValueError(f"AugmentConfig: rate_fraction must be in [0, 1], got {self.rate_fraction}")
 
 
 def augment(key: Array, batch: dict[str, Array], config: AugmentConfig) -> dict[str, Array]:
@@ -207,6 +223,162 @@ def augment(key: Array, batch: dict[str, Array], config: AugmentConfig) -> dict[
         off = jax.random.uniform(k_off, (b, 1)) < config.imu_off
         out["imu_valid"] = batch["imu_valid"] & ~(burst & (t >= start) & (t < start + length)) & ~off
     return out
+
+
+RATE_LAG = 1
+"""Slots an emulated window lags its data by (`emulate_rate`): the camera's newest frame may lie up to a
+model frame after the window's last slot, so that frame is read from the data's last frame."""
+
+
+def rate_patterns(rates: Sequence[float], data_fps: float) -> tuple[tuple[int, int], ...]:
+    """The `llt_jax.resampling` (p, q) of each camera rate for a model at `data_fps`, for the rates the
+    tracker upsamples (p > q); a rate at or above the data's (every k-th frame, or frame for slot) needs
+    no emulation and is left out."""
+    out = []
+    for r in rates:
+        p, q = llt_jax.resampling(r, data_fps)
+        if p > q and (p, q) not in out:
+            out.append((p, q))
+    return tuple(out)
+
+
+@functools.cache
+def _rate_tables(p: int, q: int, n: int) -> dict[str, np.ndarray]:
+    """Index tables of `emulate_rate`, (q, n) per phase (the newest frame's index mod q) and slot: the
+    data positions of the two camera frames each slot is made from (lo, hi, fraction between them, for
+    each frame) and the slot's fraction w of the way from the earlier frame to the later one."""
+    tables = {k: np.zeros((q, n), np.int32) for k in ("lo_a", "hi_a", "lo_b", "hi_b")}
+    tables.update({k: np.zeros((q, n), np.float32) for k in ("f_a", "f_b", "w")})
+    # (q, n, n): the camera-rate target of each slot, the mean of the data's labels (each held over its
+    # frame interval [d, d + 1)) over one camera frame interval from the frame that adds the slot
+    tables["target"] = np.zeros((q, n, n), np.float32)
+    edges = np.arange(n + 1, dtype=np.float64)
+    for phase in range(q):
+        i = phase + q * (n + 8)  # the newest frame (any large index of this phase)
+        top = (p * i) // q  # the window's newest slot (`_frame_slots`)
+        base = (top - n + 1 + RATE_LAG) * q  # data index d sits at slot position d + base / q
+        for k in range(n):
+            m = top - n + 1 + k
+            b = -((-m * q) // p)  # the frame that adds slot m: ceil(m q / p)
+            tables["w"][phase, k] = (m * q - (b - 1) * p) / p
+            for tag, j in (("a", b - 1), ("b", b)):
+                lo, rest = divmod(j * p - base, q)  # frame j at data position lo + rest / q
+                if lo < 0:
+                    lo, rest = 0, 0
+                tables[f"lo_{tag}"][phase, k] = min(lo, n - 1)
+                tables[f"hi_{tag}"][phase, k] = min(lo + 1, n - 1)
+                tables[f"f_{tag}"][phase, k] = rest / q
+            start = tables["lo_b"][phase, k] + tables["f_b"][phase, k]
+            stop = min(start + p / q, n)
+            overlap = np.clip(np.minimum(edges[1:], stop) - np.maximum(edges[:-1], start), 0.0, None)
+            tables["target"][phase, k] = overlap / overlap.sum()
+    return tables
+
+
+def emulate_rate(x: Array, visible: Array, p: int, q: int, phase: Array) -> tuple[Array, Array]:
+    """What the tracker's window would hold for a camera at p / q times fewer frames than the data.
+
+    x (B, N, S, F), visible (B, N, S): windows at the model's rate (features of both feet, S = 2, or the
+    IMU stream, S = 1); phase (B,) int in [0, q): the newest camera frame's index mod q. The camera's
+    frames are read from the data at their times (linear between the two data frames around one where
+    both saw the foot, else the nearer one), then each slot is made from the two frames around it by the
+    tracker's own rule (`llt_jax._tracker._slot_features`). The window lags the data by `RATE_LAG` slots
+    (its labels must be shifted alike: `emulate_rates`). Exact where the camera's frames fall on data
+    frames (15 fps for a 30 fps model); at 25 fps the frames between data frames are interpolated."""
+    from llt_jax._tracker import NEAREST_SLOT
+
+    t = {k: jnp.asarray(v)[phase] for k, v in _rate_tables(p, q, x.shape[1]).items()}  # (B, N) each
+
+    def take(index):
+        rows = jnp.arange(x.shape[0])[:, None]
+        return x[rows, index], visible[rows, index]
+
+    def frame(tag):
+        (x_lo, v_lo), (x_hi, v_hi) = take(t[f"lo_{tag}"]), take(t[f"hi_{tag}"])
+        f = t[f"f_{tag}"][..., None]  # (B, N, 1)
+        nearer_lo = f <= 0.5
+        x_near = jnp.where(nearer_lo[..., None], x_lo, x_hi)
+        v_near = jnp.where(nearer_lo, v_lo, v_hi)
+        lerp = x_lo + (x_hi - x_lo) * f[..., None]
+        both = (v_lo & v_hi) | (f == 0.0) & v_lo
+        return jnp.where(both[..., None], jnp.where((f == 0.0)[..., None], x_lo, lerp), x_near), v_near
+
+    (prev, prev_visible), (this, this_visible) = frame("a"), frame("b")
+    w = t["w"][..., None]  # (B, N, 1)
+    own = w >= 1.0
+    near = w >= 1.0 - NEAREST_SLOT
+    near_prev = w <= NEAREST_SLOT
+    both = prev_visible & this_visible
+    interpolated = prev + (this - prev) * w[..., None]
+    from_frame = (own | near) & this_visible
+    from_prev = ~own & near_prev & prev_visible
+    slot = jnp.where(
+        (own | ~both)[..., None],
+        jnp.where(from_frame[..., None], this, jnp.where(from_prev[..., None], prev, 0.0)),
+        interpolated,
+    )
+    slot_visible = jnp.where(own, this_visible, both | from_frame | from_prev)
+    return slot, slot_visible
+
+
+def emulate_rates(
+    key: Array,
+    inputs: tuple,
+    targets: tuple,
+    patterns: tuple[tuple[int, int], ...],
+    fraction: float,
+    camera_targets: bool = False,
+) -> tuple[tuple, tuple, Array]:
+    """Each window of a batch, with probability `fraction`, as a camera at one of `patterns`' rates
+    (`rate_patterns`) would give it to the tracker (`emulate_rate`), and its targets lagged alike.
+
+    inputs: (features (B, N, 2, 9), visible (B, N, 2), imu (B, N, K) or None, imu_valid (B, N) or None);
+    targets: (labels (B, N, 3), label_valid (B, N), dt (B, N)). Returns both, same shapes, and each
+    window's camera frame interval in model frames (B,) (1 where not emulated, p / q where emulated).
+    The slots an emulated window lags by have no valid label. With `camera_targets` (a model with
+    `LLTConfig.rate_input`) an emulated slot's label is the camera's: the mean of the data's labels over
+    one camera frame interval from the frame that adds the slot (`_rate_tables`), as the session's
+    labels at that rate are defined; else the data's label of the slot itself."""
+    feats, vis, imu, imu_valid = inputs
+    labels, valid, dt = targets
+    b = feats.shape[0]
+    if not patterns or fraction <= 0.0:
+        return inputs, targets, jnp.ones(b, jnp.float32)
+    k_use, k_which, k_phase = jax.random.split(key, 3)
+    use = jax.random.uniform(k_use, (b,)) < fraction
+    which = jax.random.randint(k_which, (b,), 0, len(patterns))
+    out_f, out_v, out_i, out_iv = feats, vis, imu, imu_valid
+    out_labels, out_valid = labels, valid
+    interval = jnp.ones(b, jnp.float32)
+    for c, (p, q) in enumerate(patterns):
+        pick = use & (which == c)
+        phase = jax.random.randint(jax.random.fold_in(k_phase, c), (b,), 0, q)
+        f, v = emulate_rate(feats, vis, p, q, phase)
+        out_f = jnp.where(pick[:, None, None, None], f, out_f)
+        out_v = jnp.where(pick[:, None, None], v, out_v)
+        interval = jnp.where(pick, p / q, interval)
+        if imu is not None:
+            i, iv = emulate_rate(imu[:, :, None], imu_valid[:, :, None], p, q, phase)
+            out_i = jnp.where(pick[:, None, None], i[:, :, 0], out_i)
+            out_iv = jnp.where(pick[:, None], iv[:, :, 0], out_iv)
+        if camera_targets:
+            weights = jnp.asarray(_rate_tables(p, q, feats.shape[1])["target"])[phase]  # (B, N, N)
+            mean = jnp.einsum("bkj,bjc->bkc", weights, labels)
+            ok = ~jnp.any((weights > 0) & ~valid[:, None, :], axis=-1)
+            out_labels = jnp.where(pick[:, None, None], mean, out_labels)
+            out_valid = jnp.where(pick[:, None], ok, out_valid)
+
+    def lag(x):  # the first slots repeat the first frame's (their labels are marked not valid)
+        shifted = jnp.concatenate([x[:, :RATE_LAG], x[:, :-RATE_LAG]], axis=1)
+        return jnp.where(use.reshape((b,) + (1,) * (x.ndim - 1)), shifted, x)
+
+    first = jnp.arange(valid.shape[1])[None, :] < RATE_LAG
+    if camera_targets:  # the tables' targets are already at the slots' places
+        out_labels = jnp.where(use[:, None, None], out_labels, labels)
+        out_valid = jnp.where(use[:, None], out_valid & ~first, valid)
+    else:
+        out_labels, out_valid = lag(labels), lag(valid) & ~(use[:, None] & first)
+    return (out_f, out_v, out_i, out_iv), (out_labels, out_valid, lag(dt)), interval
 
 
 def features_of(batch: dict[str, Any]) -> tuple[Array, Array]:

@@ -44,9 +44,11 @@ from training.data.windows import (
     AugmentConfig,
     Frames,
     augment,
+    emulate_rates,
     features_of,
     gather,
     imu_inputs,
+    rate_patterns,
     window_starts,
 )
 from training.learn.losses import llt_loss
@@ -120,6 +122,32 @@ MODEL_PRESETS = {
         d_foot=32, foot_layers=1, fusion_layers=1, heads=4, ffn_factor=2, mlp_hidden=64, odometry=True
     ),
 }
+
+
+def merge_init(fresh: Any, given: Any) -> tuple[Any, list[str]]:
+    """Fine-tuning weights: `given`'s leaves where `fresh` (a new model's params) has the same path and
+    shape, zeros for the leaves `given` lacks (a new input's embedding: it then adds nothing, so the
+    model starts as the given one). Returns (params, the zeroed paths); raises where a shape differs."""
+    given_leaves = {jax.tree_util.keystr(k): v for k, v in jax.tree_util.tree_leaves_with_path(given)}
+    fresh_paths = {jax.tree_util.keystr(k) for k, _ in jax.tree_util.tree_leaves_with_path(fresh)}
+    unused = sorted(set(given_leaves) - fresh_paths)
+    if unused:
+        raise ValueError(f"the initial weights hold parameters this model has not: {', '.join(unused[:4])}")
+    added: list[str] = []
+
+    def pick(path, x):
+        name = jax.tree_util.keystr(path)
+        if name not in given_leaves:
+            added.append(name)
+            return jnp.zeros(np.shape(x), jnp.float32)
+        if np.shape(given_leaves[name]) != np.shape(x):
+            raise ValueError(
+                f"the initial weights' {name} is {np.shape(given_leaves[name])}, this model's {np.shape(x)} "
+                "(another model size?)"
+            )
+        return jnp.asarray(given_leaves[name], jnp.float32)
+
+    return jax.tree_util.tree_map_with_path(pick, fresh), added
 
 
 class TrainState(NamedTuple):
@@ -279,13 +307,26 @@ def model_inputs(batch) -> tuple:
 _features = jax.jit(model_inputs)
 
 
-@functools.partial(jax.jit, static_argnums=0)
-def _augmented_features(augment_config: AugmentConfig, key: jax.Array, batch):
-    return model_inputs(augment(key, batch, augment_config))
+@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+def _augmented_features(
+    augment_config: AugmentConfig, patterns: tuple, camera_targets: bool, key: jax.Array, batch
+):
+    """The augmented model inputs of a training batch, its targets (labels, label_valid, dt) and each
+    window's camera frame interval: in the windows emulated at another camera rate (`emulate_rates`)
+    the targets are lagged, or the camera's own (`camera_targets`, a model with `rate_input`)."""
+    inputs = model_inputs(augment(key, batch, augment_config))
+    targets = (batch["labels"], batch["label_valid"], batch["dt"])
+    return emulate_rates(
+        jax.random.fold_in(key, 2), inputs, targets, patterns, augment_config.rate_fraction, camera_targets
+    )
 
 
-def _imu_kwargs(model_config: LLTConfig, imu, imu_valid) -> dict:
-    return {"imu": imu, "imu_valid": imu_valid} if model_config.imu else {}
+def _imu_kwargs(model_config: LLTConfig, imu, imu_valid, frame_interval=None) -> dict:
+    """The model's optional inputs: the IMU stream, and the camera's frame interval (`rate_input`)."""
+    out = {"imu": imu, "imu_valid": imu_valid} if model_config.imu else {}
+    if model_config.rate_input and frame_interval is not None:
+        out["frame_interval"] = frame_interval
+    return out
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
@@ -323,12 +364,13 @@ def _train_step(
     dt,
     imu=None,
     imu_valid=None,
+    frame_interval=None,
 ):
     """One optimiser step on a (sharded) batch of windows: loss, gradient, Adam update."""
     apply_fn = apply_for(model_config)
 
     def loss_fn(params):
-        pred = apply_fn(params, feats, vis, **_imu_kwargs(model_config, imu, imu_valid))
+        pred = apply_fn(params, feats, vis, **_imu_kwargs(model_config, imu, imu_valid, frame_interval))
         terms = llt_loss(
             pred, labels, valid, dt, model_config.label_scale, config.turn_weight, config.drift_weight
         )
@@ -353,6 +395,7 @@ def train(
     log: Callable[[dict], None] | None = None,
     devices: Any = None,
     say: Callable[[str], None] | None = None,
+    init_params: Any = None,
 ) -> dict[str, Any]:
     """Train (or resume) and keep checkpoints in `out_dir`; returns the last logged record with
     `stopped` (why the run ended: "finished", "max steps", "time budget", "early stopping" or
@@ -363,7 +406,9 @@ def train(
     thread) stops it after the current step with a checkpoint; a second Ctrl-C stops at once. `log`
     receives every evaluation record (the command writes them to a JSON-lines file). `devices` (default:
     all of them) are the devices the batch is sharded over. `say` gets one line on what bounds the run
-    and one per damaged checkpoint skipped on resume.
+    and one per damaged checkpoint skipped on resume. `init_params` (a params tree of `model_config`'s
+    shapes, e.g. `load_model(...)[1]`) starts a new run from those weights instead of a random init
+    (fine-tuning; a resumed run continues from its own checkpoint).
     """
     import signal
     import threading
@@ -395,6 +440,7 @@ def train(
             devices=devices,
             say=say,
             interrupted=interrupted,
+            init_params=init_params,
         )
     finally:
         if previous_handler is not None:
@@ -416,6 +462,7 @@ def _train(
     devices: Any,
     say: Callable[[str], None] | None,
     interrupted: Any,
+    init_params: Any = None,
 ) -> dict[str, Any]:
     import orbax.checkpoint as ocp
     from tqdm.auto import tqdm
@@ -440,6 +487,8 @@ def _train(
     val_starts = (
         window_starts(val_frames, window, window) if val_frames is not None else np.zeros(0, np.int64)
     )
+    data_fps = 1.0 / float(np.median(train_frames.dt))  # the model's rate: the data's
+    patterns = rate_patterns(config.augment.rates, data_fps) if config.augment.rate_fraction > 0 else ()
 
     def batch_starts(step: int) -> np.ndarray:
         epoch, index = divmod(step, steps_per_epoch)
@@ -465,6 +514,10 @@ def _train(
 
     # --- model and optimiser ----------------------------------------------------------------------------------
     _, params = init_model(model_config, jax.random.key(config.seed))
+    if init_params is not None:  # fine-tuning: the given weights, a new optimiser state and schedule
+        params, added = merge_init(params, init_params)
+        if added and say is not None and is_main:
+            say(f"new inputs start at zero (the given model's output unchanged): {', '.join(added)}")
     tx = make_optimizer(config, total_steps)
     opt_state = tx.init(params)
     step, best, bad_evals, record = 0, math.inf, 0, {}
@@ -539,8 +592,18 @@ def _train(
             bounds.append(f"--max-steps {max_steps}")
         if minutes is not None:
             bounds.append(f"--minutes {minutes:g}")
-        start = f"from step {step}" if step else "from scratch"
+        start = (
+            f"from step {step}"
+            if step
+            else ("from the given weights" if init_params is not None else "from scratch")
+        )
         say(f"training {start}; stops at the first of: {'; '.join(bounds)}")
+        if patterns:
+            rates = ", ".join(f"{r:g}" for r in config.augment.rates if rate_patterns([r], data_fps))
+            say(
+                f"{config.augment.rate_fraction:.0%} of the windows as a {rates} fps camera gives them to "
+                f"the tracker (the data: {data_fps:.3g} fps)"
+            )
     bar = tqdm(
         total=total_steps,
         initial=step,
@@ -554,8 +617,8 @@ def _train(
     losses, t_window, n_window = [], time.monotonic(), 0
     while step < end:
         batch = device_batch(step)
-        feats, vis, imu, imu_valid = _augmented_features(
-            config.augment, jax.random.fold_in(base_key, step), batch
+        (feats, vis, imu, imu_valid), (labels, label_valid, dt), interval = _augmented_features(
+            config.augment, patterns, model_config.rate_input, jax.random.fold_in(base_key, step), batch
         )
         state, terms = _train_step(
             model_config,
@@ -564,11 +627,12 @@ def _train(
             state,
             feats,
             vis,
-            batch["labels"],
-            batch["label_valid"],
-            batch["dt"],
+            labels,
+            label_valid,
+            dt,
             imu,
             imu_valid,
+            interval if model_config.rate_input else None,
         )
         step += 1
         losses.append(terms)

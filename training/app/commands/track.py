@@ -220,11 +220,11 @@ def run(args: argparse.Namespace) -> int:
             f"camera mount: {mount} (pitch down in degrees, metres in front of the hips, "
             "roll in degrees: -90 on its side, 0 landscape)"
         )
-    warning = rate_warning(session, str(path))
-    if warning:
-        print(warning, file=sys.stderr)
     imu = not args.no_imu and "imu_time" in session
     model = L.load_model(args.checkpoint, imu=imu)
+    warning = rate_warning(session, str(path), rate_input=model[2].rate_input)
+    if warning:
+        print(warning, file=sys.stderr)
     if imu:
         print(
             f"IMU: {len(session['imu_time'])} samples fused (gravity, gyro heading"

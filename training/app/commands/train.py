@@ -53,6 +53,29 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument("--max-steps", type=int, default=None, help="stop after this many steps (resumable)")
     parser.add_argument("--val-fraction", type=float, default=0.15, help="fraction of sessions held out")
     parser.add_argument("--no-augment", action="store_true", help="no marker noise or visibility dropping")
+    parser.add_argument(
+        "--rates",
+        nargs="+",
+        type=float,
+        default=None,
+        metavar="FPS",
+        help="camera rates below the data's to train for: a share of the windows (--rate-fraction) is made "
+        "into what the tracker's resampling gets from a camera at one of these rates (e.g. 15 25 for a "
+        "D435 at 15 fps and for 25 fps cameras; off unless given)",
+    )
+    parser.add_argument(
+        "--rate-fraction",
+        type=float,
+        default=None,
+        help="share of the windows emulated at one of --rates (default 0.5)",
+    )
+    parser.add_argument(
+        "--init",
+        default=None,
+        metavar="CKPT",
+        help="fine-tune: start from this checkpoint's weights ('shipped': the shipped model) with a new "
+        "optimiser and schedule; the model's settings are taken from it",
+    )
     model = parser.add_argument_group("model size (defaults: llt_jax.LLTConfig)")
     for name in ("window", "d_foot", "foot_layers", "fusion_layers", "heads", "mlp_hidden"):
         model.add_argument(f"--{name.replace('_', '-')}", type=int, default=None, dest=name)
@@ -78,6 +101,14 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="also take the per-frame IMU summary of the tracker's IMU fusion (llt_jax._imu) as an input "
         "stream: a model for recordings with a D435i's IMU (sessions without IMU train it as IMU-less "
         "windows); off by default",
+    )
+    model.add_argument(
+        "--rate-input",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="also take the camera's frame interval, and predict the motion over it (a model that serves "
+        "15 and 25 fps cameras at their own rates; train it with --rates); off by default; with --init, "
+        "added to the given model as a new input that starts at zero",
     )
     dist = parser.add_argument_group(
         "multi-host (jax.distributed); data-parallel over local devices is automatic"
@@ -111,6 +142,13 @@ def check_arguments(args: argparse.Namespace) -> None:
             raise ValueError(f"{flag} must be zero or more, got {value:g}")
     if not 0.0 <= args.val_fraction < 1.0:
         raise ValueError(f"--val-fraction must be in [0, 1), got {args.val_fraction:g}")
+    for rate in args.rates or ():
+        if not (math.isfinite(rate) and rate > 0):
+            raise ValueError(f"--rates must be positive frame rates, got {rate:g}")
+    if args.rate_fraction is not None and not 0.0 <= args.rate_fraction <= 1.0:
+        raise ValueError(f"--rate-fraction must be in [0, 1], got {args.rate_fraction:g}")
+    if args.init is not None and args.resume:
+        raise ValueError("--init starts a new run and --resume continues one: give one of them")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -143,8 +181,14 @@ def run(args: argparse.Namespace) -> int:
         "seed": args.seed,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}
+    augment_overrides = {
+        k: v for k, v in (("rates", args.rates), ("rate_fraction", args.rate_fraction)) if v is not None
+    }
     if args.no_augment:
-        overrides["augment"] = AugmentConfig(0.0, 0.0, 0.0, 1)
+        overrides["augment"] = AugmentConfig(0.0, 0.0, 0.0, 1, **augment_overrides)
+    elif augment_overrides:
+        base = PRESETS[args.preset or "default"].augment
+        overrides["augment"] = dataclasses.replace(base, **augment_overrides)
     size_keys = (
         "window",
         "d_foot",
@@ -155,6 +199,7 @@ def run(args: argparse.Namespace) -> int:
         "frame_differences",
         "odometry",
         "imu",
+        "rate_input",
     )
     sizes = {k: getattr(args, k) for k in size_keys if getattr(args, k) is not None}
     stored = stored_configs(args.out) if args.resume else None
@@ -181,6 +226,27 @@ def run(args: argparse.Namespace) -> int:
         preset = args.preset or "default"
         config = dataclasses.replace(PRESETS[preset], **overrides)
         model_config = dataclasses.replace(MODEL_PRESETS.get(preset, LLTConfig()), **sizes)
+    init_params = None
+    if args.init is not None:
+        from llt_jax import load_model
+
+        try:
+            _, init_params, model_config = load_model(None if args.init == "shipped" else args.init)
+        except (OSError, ValueError, KeyError) as err:
+            raise ValueError(f"--init {args.init}: not a checkpoint this version reads ({err})") from err
+        if sizes.get("rate_input"):  # a new input on the given model (its weights start at zero)
+            model_config = dataclasses.replace(model_config, rate_input=True)
+        differ = [
+            f"{k}: --init's {getattr(model_config, k)!r}, given {v!r}"
+            for k, v in sorted(sizes.items())
+            if getattr(model_config, k) != v
+        ]
+        if differ:
+            raise ValueError(
+                f"--init {args.init} holds another model ({'; '.join(differ)}); leave the model-size flags "
+                "out to fine-tune it"
+            )
+        print(f"fine-tuning the model in {args.init} ({model_config})", file=sys.stderr)
     if args.preset == "quick" and args.minutes is None and stored is None:
         args.minutes = 2.0
         print("--preset quick: a 2-minute budget (--minutes 2)", file=sys.stderr)
@@ -235,6 +301,7 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         log=log,
         say=(lambda line: print(line, file=sys.stderr)) if is_main else None,
+        init_params=init_params,
     )
     if is_main:
         if log_path.exists():
