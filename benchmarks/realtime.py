@@ -8,7 +8,9 @@ version over a one-hour session, and memory.
   output), each frame timed. Flatness: median latency of the first and the last tenth of the hour.
 - With vision: 640x480 RGB-D frames rendered (`training.sim.render`) from a short simulated walk (stand,
   then straight ahead), looped with increasing timestamps, each timed through `vision.track_frame`
-  (OpenCV) plus the step.
+  (OpenCV) plus the step; then the same frames pipelined (`StreamingTracker.track_frames`: the front end
+  of frame t+1 while the step of frame t computes), timed between consecutive results:
+  `step_ms_p50_vision_pipelined` (target: 3 ms).
 - With IMU fusion: the same session's simulated D435i samples fused by a tracker with the shipped IMU
   model, against the vision-only tracker, in alternating blocks of frames (5 rounds; medians), without the
   vision front end: `step_ms_p50_imu` and the difference `imu_overhead_ms` (target: within 0.3 ms).
@@ -29,6 +31,7 @@ JSON object of those figures.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import resource
@@ -185,6 +188,25 @@ def main() -> int:
         f"step with vision: median {np.median(total):.3f} ms (vision {np.median(vis_ms):.3f} ms + step "
         f"{np.median(step_ms):.3f} ms), p99 {np.percentile(total, 99):.3f} ms over {args.vision_steps} frames"
     )
+    # pipelined (StreamingTracker.track_frames): the front end of frame t+1 while the step of t computes;
+    # the time between consecutive frames' results, the same frames and the same number of them
+    piped = L.StreamingTracker(vtracker)
+    period = loop[-1].timestamp - loop[0].timestamp + 1.0 / 25.0
+    frames_in = (
+        dataclasses.replace(
+            loop[i % len(loop)], timestamp=loop[i % len(loop)].timestamp + period * (i // len(loop))
+        )
+        for i in range(20 + args.vision_steps + 1)
+    )
+    stamps = []
+    for _ in piped.track_frames(frames_in):
+        stamps.append(time.perf_counter())
+    pipelined = 1e3 * np.diff(np.asarray(stamps[20:]))
+    print(
+        f"step with vision, pipelined: median {np.median(pipelined):.3f} ms per frame, p99 "
+        f"{np.percentile(pipelined, 99):.3f} ms ({np.median(total) / np.median(pipelined):.2f}x the frames/s of "
+        "the front end and the step one after the other)"
+    )
 
     # the batch version over the hour
     args_batch = (
@@ -217,6 +239,8 @@ def main() -> int:
         "stream_ms_p99": stream_p99,
         "frames_over_20ms": int(len(slow)),
         "vision_ms_p50": float(np.median(vis_ms)),
+        "step_ms_p50_vision_pipelined": float(np.median(pipelined)),
+        "step_ms_p99_vision_pipelined": float(np.percentile(pipelined, 99)),
         "first_tenth_ms_p50": first,
         "last_tenth_ms_p50": last,
         "hour_seconds_batch": warm * 60.0 / args.minutes,

@@ -8,7 +8,7 @@ with the tracker's arrays as constants (`_constant_step`).
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 import jax
@@ -133,3 +133,32 @@ class StreamingTracker:
             frame.timestamp,
             getattr(frame, "imu", None),
         )
+
+    def track_frames(self, frames: Iterable) -> Iterator[tuple[Any, Any, TrackerFrame | None]]:
+        """Track RGB-D `Frame`s as fast as they come, pipelined: the OpenCV front end of each frame runs
+        while the jitted step of the one before is still computing (JAX dispatches it asynchronously),
+        so a frame costs about the larger of the two rather than their sum on a machine with two cores
+        or more. Yields `(frame, detection, TrackerFrame on the host or None for a late frame)` in
+        order, one frame behind the front end; the same results as `push_frame` frame by frame."""
+        import jax
+
+        from . import vision
+
+        pending = None
+        for frame in frames:
+            det, self.vision_state = vision.track_frame(
+                frame, self.vision_state, self.vision_config, self._template
+            )
+            out = self.push_markers(
+                det.markers,
+                det.marker_visible,
+                det.floor_normal_camera,
+                frame.timestamp,
+                getattr(frame, "imu", None),
+            )  # dispatched: the step for this frame runs while the next frame's front end does
+            self.last_detection = det
+            if pending is not None:
+                yield pending[0], pending[1], None if pending[2] is None else jax.device_get(pending[2])
+            pending = (frame, det, out)
+        if pending is not None:
+            yield pending[0], pending[1], None if pending[2] is None else jax.device_get(pending[2])

@@ -198,3 +198,24 @@ def test_standing_calibration_template(session):
     want = np.linalg.norm(session["template"][:, :, None] - session["template"][:, None], axis=-1)
     have = np.linalg.norm(tmpl[:, :, None] - tmpl[:, None], axis=-1)
     np.testing.assert_allclose(have, want, atol=1e-4)
+
+
+def test_pipelined_tracking_gives_the_frame_by_frame_results(session, rendered):
+    """`StreamingTracker.track_frames` (the front end of a frame while the step of the one before
+    computes) yields every frame, in order, with the results of `push_frame` frame by frame."""
+    import jax
+
+    src = ArraySource(
+        rendered["colour"], rendered["depth"], rendered["timestamps"], rendered["intrinsics"],
+        floor_normal_camera=rendered["floor_normal_camera"],
+    )  # fmt: skip
+    frames = list(src)
+    tracker = L.make_tracker(session["template"], session["T_waist_camera"], fps=10.0)
+    one = L.StreamingTracker(tracker)
+    want = [jax.device_get(one.push_frame(f)) for f in frames]
+    got = list(L.StreamingTracker(tracker).track_frames(iter(frames)))
+    assert [f.index for f, _, _ in got] == [f.index for f in frames]
+    for (_, det, out), w in zip(got, want, strict=True):
+        assert det.markers.shape == (2, 3, 3)
+        np.testing.assert_array_equal(out.labels, w.labels)
+        np.testing.assert_array_equal(out.T_world_waist, w.T_world_waist)
