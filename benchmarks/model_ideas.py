@@ -122,6 +122,10 @@ def main() -> int:
     for name in variants:
         figures[f"{name}_ms"] = float(np.median(rounds[name]))
         figures[f"{name}_max_abs_diff"] = float(np.abs(outputs[name] - outputs["current"]).max())
+        if figures[f"{name}_max_abs_diff"] > 1e-5:  # a variant that computes something else is no idea
+            raise SystemExit(
+                f"{name}: outputs differ from the current code by {figures[f'{name}_max_abs_diff']:.2e}"
+            )
     base = figures["current_ms"]
     for name in variants:
         print(

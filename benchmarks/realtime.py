@@ -205,7 +205,7 @@ def main() -> int:
     print(
         f"step with vision, pipelined: median {np.median(pipelined):.3f} ms per frame, p99 "
         f"{np.percentile(pipelined, 99):.3f} ms ({np.median(total) / np.median(pipelined):.2f}x the frames/s of "
-        "the front end and the step one after the other)"
+        "the front end and the step one after the other, measured just before)"
     )
 
     # the batch version over the hour

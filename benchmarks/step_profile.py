@@ -4,8 +4,8 @@
 
 Each part of `llt_jax._tracker._step` is jitted on its own, with the tracker's arrays as constants as
 `StreamingTracker` does, and called on the same frame over and over (the result fetched to the host each
-time, as a live loop does): `dispatch` is a jitted function that returns the state it is given (what
-calling any jitted step with the tracker's state costs); `fit` the rigid fits of both feet and their
+time, as a live loop does): `dispatch` is a jitted function that returns the state it is given (the
+overhead of a call that takes and returns the tracker's state, without computing); `fit` the rigid fits of both feet and their
 features; `window` pushing them into the window; `model` the LLT's last frame; `legs` the extrapolation,
 the contact lock and the IK; `step` the whole step. The rounds interleave the parts (medians of the
 rounds' medians), so that a change in the machine's speed hits every part alike. The compiled step's
@@ -127,7 +127,8 @@ def main() -> int:
     print(
         f"step {figures['step_ms']:.3f} ms; its parts jitted apart: fit {figures['fit_ms']:.3f}, window "
         f"{figures['window_ms']:.3f}, model {figures['model_ms']:.3f}, legs {figures['legs_ms']:.3f} "
-        f"(sum {figures['parts_sum_ms']:.3f}; each includes a dispatch of ~{figures['dispatch_ms']:.3f}); "
+        f"(sum {figures['parts_sum_ms']:.3f}; each includes its call's own overhead, which grows with the "
+        f"arrays passed: returning the whole state costs {figures['dispatch_ms']:.3f}); "
         f"the step's HLO: {figures['step_fusions']} fusions in {figures['step_instructions']} instructions"
     )
     print(json.dumps(figures))

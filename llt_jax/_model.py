@@ -309,10 +309,9 @@ class LowerLimbTransformer(nnx.Module):
             ok = imu_valid.astype(bool)[..., None]
             u = jnp.concatenate([jnp.where(ok, imu.astype(jnp.float32), 0.0), ok.astype(jnp.float32)], -1)
             z = z + jnp.where(ok[..., None], self.imu_embed(u[..., None, :]), 0.0)
-        if c.rate_input:  # 0 at the model's own rate
+        if c.rate_input:  # 0 at the model's own rate; one embedding per window, added to every frame
             extra = jnp.zeros(lead, jnp.float32) if frame_interval is None else frame_interval - 1.0
-            extra = jnp.broadcast_to(jnp.reshape(extra, (*lead, 1, 1, 1)), (*lead, n, 1, 1))
-            z = z + self.rate_embed(extra.astype(jnp.float32))
+            z = z + self.rate_embed(jnp.reshape(extra, (*lead, 1, 1, 1)).astype(jnp.float32))
         blocks = list(self.fusion_blocks)
         if last_only and not blocks:
             z = z[..., -1:, :, :]

@@ -139,26 +139,16 @@ class StreamingTracker:
         while the jitted step of the one before is still computing (JAX dispatches it asynchronously),
         so a frame costs about the larger of the two rather than their sum on a machine with two cores
         or more. Yields `(frame, detection, TrackerFrame on the host or None for a late frame)` in
-        order, one frame behind the front end; the same results as `push_frame` frame by frame."""
+        order, the same results as `push_frame` frame by frame. It runs one frame ahead: while a frame
+        is yielded, `state` and `last_detection` are already the next frame's, and a loop that stops
+        early has stepped one frame more than it was given."""
         import jax
-
-        from . import vision
 
         pending = None
         for frame in frames:
-            det, self.vision_state = vision.track_frame(
-                frame, self.vision_state, self.vision_config, self._template
-            )
-            out = self.push_markers(
-                det.markers,
-                det.marker_visible,
-                det.floor_normal_camera,
-                frame.timestamp,
-                getattr(frame, "imu", None),
-            )  # dispatched: the step for this frame runs while the next frame's front end does
-            self.last_detection = det
+            out = self.push_frame(frame)  # dispatched: its step runs during the next frame's front end
             if pending is not None:
                 yield pending[0], pending[1], None if pending[2] is None else jax.device_get(pending[2])
-            pending = (frame, det, out)
+            pending = (frame, self.last_detection, out)
         if pending is not None:
             yield pending[0], pending[1], None if pending[2] is None else jax.device_get(pending[2])

@@ -527,28 +527,34 @@ def _frame_slots(tracker: Tracker, i):
     return first, last - first + 1
 
 
+def slot_rule(w, prev, prev_visible, this, this_visible):
+    """A window slot at fraction w of the way from the previous frame (prev (..., S, F), prev_visible
+    (..., S)) to this one: interpolated where both frames saw the foot, else taken from the nearer frame
+    where that one saw it (within `NEAREST_SLOT` of it), else invisible; w = 1 is this frame itself.
+    w (..., 1) broadcasts against the visibility. Returns (slot (..., S, F), slot_visible (..., S)). The
+    trainer's rate emulation (`training.data.windows.emulate_rate`) uses the same rule."""
+    own = w >= 1.0  # the frame itself
+    near = w >= 1.0 - NEAREST_SLOT  # close enough to this frame to stand for it
+    near_prev = w <= NEAREST_SLOT  # ... or to the previous frame
+    both = prev_visible & this_visible
+    interpolated = prev + (this - prev) * w[..., None]
+    from_frame = (own | near) & this_visible
+    from_prev = ~own & near_prev & prev_visible
+    slot = jnp.where(
+        (own | ~both)[..., None],
+        jnp.where(from_frame[..., None], this, jnp.where(from_prev[..., None], prev, 0.0)),
+        interpolated,
+    )
+    return slot, jnp.where(own, this_visible, both | from_frame | from_prev)
+
+
 def _slot_features(tracker: Tracker, first, i, prev, prev_visible, features, visible):
     """The `max_slots` candidate slots (K, 2, 9), (K, 2) that frame `i` may add, from slot `first` on
-    (the first `_frame_slots` count of them are used). A slot at fraction w of the way from the previous
-    frame to this one is interpolated where both frames saw the foot, else taken from the nearer frame
-    where that one saw it; w = 1 is this frame itself."""
+    (the first `_frame_slots` count of them are used), by `slot_rule`."""
     p, q = tracker.upsample, tracker.downsample
     m = first + jnp.arange(tracker.max_slots)
     w = (m * q - (i - 1) * p).astype(features.dtype) / p  # (K,), in (0, 1] for the used slots
-    own = (w >= 1.0)[:, None]  # (K, 1): the frame itself
-    near = (w >= 1.0 - NEAREST_SLOT)[:, None]  # close enough to this frame to stand for it
-    near_prev = (w <= NEAREST_SLOT)[:, None]  # ... or to the previous frame
-    both = (prev_visible & visible)[None]
-    interpolated = prev[None] + (features - prev)[None] * w[:, None, None]
-    from_frame = (own | near) & visible[None]
-    from_prev = ~own & near_prev & prev_visible[None]
-    slot = jnp.where(
-        (own | ~both)[..., None],
-        jnp.where(from_frame[..., None], features[None], jnp.where(from_prev[..., None], prev[None], 0.0)),
-        interpolated,
-    )
-    slot_visible = jnp.where(own, visible[None], both | from_frame | from_prev)
-    return slot, slot_visible
+    return slot_rule(w[:, None], prev[None], prev_visible[None], features[None], visible[None])
 
 
 def _push(tracker: Tracker, frames, window, window_visible, last, last_visible, x, x_visible):

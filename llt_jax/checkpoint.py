@@ -86,7 +86,7 @@ def restore_items(directory: str | pathlib.Path, step: int, abstract: dict[str, 
 
 
 # Options added after checkpoint format 1, with the value that checkpoints written before them meant.
-_ADDED_OPTIONS = {"frame_differences": False, "odometry": False, "imu": False}
+_ADDED_OPTIONS = {"frame_differences": False, "odometry": False, "imu": False, "rate_input": False}
 
 
 def stored_model_config(d: dict[str, Any]) -> dict[str, Any]:

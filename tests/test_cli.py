@@ -72,3 +72,16 @@ def test_train_init_is_refused_with_resume_and_with_another_model_size(tmp_path,
     )
     assert cli.main([*base[:-1], str(tmp_path / "nothing")]) == 2
     assert f"--init {tmp_path / 'nothing'}: not a checkpoint" in capsys.readouterr().err
+    # the shipped model takes the frame interval: fine-tuning it needs windows emulated at other rates
+    assert cli.main(base) == 2
+    assert "give --rates (e.g. --rates 15 25)" in capsys.readouterr().err
+    assert cli.main([*base[:-2], "--rate-input"]) == 2
+    assert "give --rates" in capsys.readouterr().err
+
+
+def test_rates_below_half_the_datas_cannot_be_emulated():
+    from training.data.windows import rate_patterns
+
+    assert rate_patterns([15.0, 20.0, 25.0, 60.0], 30.0) == ((2, 1), (3, 2), (6, 5))
+    with pytest.raises(ValueError, match="--rates: 10 fps cannot be emulated from 30 fps data"):
+        rate_patterns([10.0], 30.0)

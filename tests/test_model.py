@@ -119,10 +119,15 @@ def test_shipped_model_loads_and_runs():
     from llt_jax import load_model
 
     apply_fn, params, config = load_model()
-    # the shipped checkpoint: the default architecture with the odometry inputs, the default preset's model
+    # the shipped checkpoint: the default preset's model (the default architecture with the odometry
+    # inputs), fine-tuned with the camera's frame interval as an input (its REPRODUCE.md)
+    import dataclasses
+
     from training.learn.train import MODEL_PRESETS
 
-    assert config == LLTConfig(odometry=True) == MODEL_PRESETS["default"]
+    assert MODEL_PRESETS["default"] == LLTConfig(odometry=True)
+    assert config == dataclasses.replace(MODEL_PRESETS["default"], rate_input=True)
+    assert dataclasses.replace(config, rate_input=False) == MODEL_PRESETS["default"]
     feats, vis = jnp.zeros((config.window, 2, 9), jnp.float32), jnp.zeros((config.window, 2), bool)
     out = jax.jit(apply_fn)(params, feats, vis.at[:, 0].set(True))
     assert out.shape == (config.window, 3) and bool(jnp.all(jnp.isfinite(out)))

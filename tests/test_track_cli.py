@@ -231,7 +231,9 @@ def test_rate_warning_only_where_most_slots_are_interpolated():
     for fps in (15.0, 25.0, 30.0, 60.0):
         assert rate_warning({"fps": np.asarray(fps)}, "x", rate_input=True) is None, fps
     for fps in (10.0, 6.0):
-        assert "trained for 14.7 fps and more" in rate_warning({"fps": np.asarray(fps)}, "x", rate_input=True)
+        assert "trained for cameras of 14.7 fps and more" in rate_warning(
+            {"fps": np.asarray(fps)}, "x", rate_input=True
+        )
 
 
 def test_camera_panel_turns_forward_up():

@@ -314,6 +314,31 @@ def test_runs_from_before_frame_differences_resume_with_them_off(tmp_path):
         _check_same_config(tmp_path, meta, dataclasses.replace(LLTConfig(), frame_differences=True), config)
 
 
+def test_runs_from_before_camera_rates_resume_as_they_were(tmp_path):
+    """A session 5-7 checkpoint knows neither `LLTConfig.rate_input` nor the augmentation's `rates` and
+    `rate_fraction`: it resumes with them off (and `stored_configs` reads them so), and is refused with
+    them on."""
+    import dataclasses
+
+    from llt_jax import LLTConfig
+    from training.data.windows import AugmentConfig
+    from training.learn.train import TrainConfig, _check_same_config, stored_train_config
+
+    config = TrainConfig()
+    old_model = json.loads(LLTConfig(odometry=True).to_json())
+    del old_model["rate_input"]
+    old_train = json.loads(json.dumps(config.as_dict()))
+    del old_train["augment"]["rates"], old_train["augment"]["rate_fraction"]
+    meta = {"model_config": old_model, "train_config": old_train}
+    _check_same_config(tmp_path, meta, LLTConfig(odometry=True), config)
+    assert TrainConfig(**stored_train_config(old_train)) == config
+    with pytest.raises(ValueError, match="rate_input: checkpoint False vs now True"):
+        _check_same_config(tmp_path, meta, LLTConfig(odometry=True, rate_input=True), config)
+    with pytest.raises(ValueError, match="augment"):
+        rates = dataclasses.replace(config, augment=AugmentConfig(rates=(15.0,)))
+        _check_same_config(tmp_path, meta, LLTConfig(odometry=True), rates)
+
+
 def test_damaged_latest_checkpoint_falls_back_to_the_step_before(frames, tmp_path):
     full = train(frames[0], None, tmp_path / "full", TINY, CONFIG, progress=False)
     said = []
@@ -363,7 +388,10 @@ def test_resume_takes_the_settings_from_the_checkpoint(session_dir, tmp_path, ca
     # no size or training flags repeated: the checkpoint's are used
     assert main(["train", "--no-progress", "--data", str(session_dir), "--out", out, "--resume"]) == 0
     printed = capsys.readouterr()
-    assert "resuming" in printed.err and "(step 20 of 20; stopped: all 20 steps of the schedule done)" in printed.out
+    assert (
+        "resuming" in printed.err
+        and "(step 20 of 20; stopped: all 20 steps of the schedule done)" in printed.out
+    )
     _, _, config = load_model(out)
     assert config == LLTConfig(
         window=10, d_foot=8, foot_layers=1, fusion_layers=1, heads=2, mlp_hidden=8, odometry=True

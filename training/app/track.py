@@ -117,10 +117,15 @@ def rate_warning(
     lowest = 0.49 * model_fps if rate_input else 0.75 * model_fps
     if fps >= lowest:
         return None
+    served = (
+        f"was trained for cameras of {lowest:.3g} fps and more"
+        if rate_input
+        else f"was trained at {model_fps:g} fps and serves {lowest:.3g} fps and more well"
+    )
     return (
-        f"warning: {name} runs at {fps:g} fps; the model was trained for {lowest:.3g} fps and more (it runs "
-        f"at {model_fps:g} fps), and the tracker fills its window at that rate with slots interpolated "
-        f"between your frames; expect larger errors (docs/training.md, 'Other camera rates')"
+        f"warning: {name} runs at {fps:g} fps; the model {served}, and the tracker fills its window at "
+        f"{model_fps:g} fps with slots interpolated between your frames; expect larger errors "
+        "(docs/training.md, 'Other camera rates')"
     )
 
 

@@ -233,10 +233,15 @@ model frame after the window's last slot, so that frame is read from the data's 
 def rate_patterns(rates: Sequence[float], data_fps: float) -> tuple[tuple[int, int], ...]:
     """The `llt_jax.resampling` (p, q) of each camera rate for a model at `data_fps`, for the rates the
     tracker upsamples (p > q); a rate at or above the data's (every k-th frame, or frame for slot) needs
-    no emulation and is left out."""
+    no emulation and is left out. Raises for a rate below half the data's (p > q + 1)."""
     out = []
     for r in rates:
         p, q = llt_jax.resampling(r, data_fps)
+        if p > q + 1:  # the camera-rate target of the newest frame would reach past the window's data
+            raise ValueError(
+                f"--rates: {r:g} fps cannot be emulated from {data_fps:g} fps data (the lowest is half the "
+                "data's rate, at most one emulated slot between two camera frames)"
+            )
         if p > q and (p, q) not in out:
             out.append((p, q))
     return tuple(out)
@@ -282,12 +287,16 @@ def emulate_rate(x: Array, visible: Array, p: int, q: int, phase: Array) -> tupl
     IMU stream, S = 1); phase (B,) int in [0, q): the newest camera frame's index mod q. The camera's
     frames are read from the data at their times (linear between the two data frames around one where
     both saw the foot, else the nearer one), then each slot is made from the two frames around it by the
-    tracker's own rule (`llt_jax._tracker._slot_features`). The window lags the data by `RATE_LAG` slots
+    tracker's own rule (`llt_jax._tracker.slot_rule`). The window lags the data by `RATE_LAG` slots
     (its labels must be shifted alike: `emulate_rates`). Exact where the camera's frames fall on data
-    frames (15 fps for a 30 fps model); at 25 fps the frames between data frames are interpolated."""
-    from llt_jax._tracker import NEAREST_SLOT
+    frames (15 fps for a 30 fps model), for the feet: at 25 fps the camera's frames between data frames
+    are interpolated, and the IMU stream's per-frame summaries (means over a camera frame's own samples
+    in the tracker) are approximated by those of the data's frames. The oldest slots, whose earlier
+    frame falls before the data window, read the data's first frame instead."""
+    from llt_jax._tracker import slot_rule
 
-    t = {k: jnp.asarray(v)[phase] for k, v in _rate_tables(p, q, x.shape[1]).items()}  # (B, N) each
+    tables = _rate_tables(p, q, x.shape[1])
+    t = {k: jnp.asarray(v)[phase] for k, v in tables.items() if k != "target"}  # (B, N) each
 
     def take(index):
         rows = jnp.arange(x.shape[0])[:, None]
@@ -304,21 +313,7 @@ def emulate_rate(x: Array, visible: Array, p: int, q: int, phase: Array) -> tupl
         return jnp.where(both[..., None], jnp.where((f == 0.0)[..., None], x_lo, lerp), x_near), v_near
 
     (prev, prev_visible), (this, this_visible) = frame("a"), frame("b")
-    w = t["w"][..., None]  # (B, N, 1)
-    own = w >= 1.0
-    near = w >= 1.0 - NEAREST_SLOT
-    near_prev = w <= NEAREST_SLOT
-    both = prev_visible & this_visible
-    interpolated = prev + (this - prev) * w[..., None]
-    from_frame = (own | near) & this_visible
-    from_prev = ~own & near_prev & prev_visible
-    slot = jnp.where(
-        (own | ~both)[..., None],
-        jnp.where(from_frame[..., None], this, jnp.where(from_prev[..., None], prev, 0.0)),
-        interpolated,
-    )
-    slot_visible = jnp.where(own, this_visible, both | from_frame | from_prev)
-    return slot, slot_visible
+    return slot_rule(t["w"][..., None], prev, prev_visible, this, this_visible)
 
 
 def emulate_rates(

@@ -184,9 +184,16 @@ def host(tree: Any) -> Any:
 _ADDED_TRAIN_OPTIONS = {"max_steps": 0}
 
 
+_ADDED_AUGMENT_OPTIONS = {"rates": [], "rate_fraction": 0.5}
+
+
 def stored_train_config(d: dict[str, Any]) -> dict[str, Any]:
-    """A checkpoint's `train_config` dict with the options it predates filled in as they were then."""
-    return {**_ADDED_TRAIN_OPTIONS, **d}
+    """A checkpoint's `train_config` dict with the options it predates filled in as they were then (also
+    inside `augment`)."""
+    out = {**_ADDED_TRAIN_OPTIONS, **d}
+    if isinstance(out.get("augment"), dict):
+        out["augment"] = {**_ADDED_AUGMENT_OPTIONS, **out["augment"]}
+    return out
 
 
 def _check_same_config(directory: pathlib.Path, meta: dict, model_config: LLTConfig, config: TrainConfig):
@@ -321,7 +328,7 @@ def _augmented_features(
     )
 
 
-def _imu_kwargs(model_config: LLTConfig, imu, imu_valid, frame_interval=None) -> dict:
+def _model_kwargs(model_config: LLTConfig, imu, imu_valid, frame_interval=None) -> dict:
     """The model's optional inputs: the IMU stream, and the camera's frame interval (`rate_input`)."""
     out = {"imu": imu, "imu_valid": imu_valid} if model_config.imu else {}
     if model_config.rate_input and frame_interval is not None:
@@ -342,7 +349,7 @@ def _eval_step(
     imu=None,
     imu_valid=None,
 ):
-    pred = apply_for(model_config)(params, feats, vis, **_imu_kwargs(model_config, imu, imu_valid))
+    pred = apply_for(model_config)(params, feats, vis, **_model_kwargs(model_config, imu, imu_valid))
     terms = llt_loss(pred, labels, valid, dt, model_config.label_scale, turn_weight)
     valid = valid.astype(pred.dtype)
     speed_err = jnp.abs(jnp.linalg.norm(pred[..., :2], axis=-1) - jnp.linalg.norm(labels[..., :2], axis=-1))
@@ -370,7 +377,7 @@ def _train_step(
     apply_fn = apply_for(model_config)
 
     def loss_fn(params):
-        pred = apply_fn(params, feats, vis, **_imu_kwargs(model_config, imu, imu_valid, frame_interval))
+        pred = apply_fn(params, feats, vis, **_model_kwargs(model_config, imu, imu_valid, frame_interval))
         terms = llt_loss(
             pred, labels, valid, dt, model_config.label_scale, config.turn_weight, config.drift_weight
         )
@@ -489,6 +496,12 @@ def _train(
     )
     data_fps = 1.0 / float(np.median(train_frames.dt))  # the model's rate: the data's
     patterns = rate_patterns(config.augment.rates, data_fps) if config.augment.rate_fraction > 0 else ()
+    if model_config.rate_input and not patterns:
+        raise ValueError(
+            "a model with the frame-interval input (--rate-input) needs windows emulated at a camera rate "
+            f"below the data's {data_fps:.3g} fps (--rates, e.g. 15 25, and --rate-fraction above 0): "
+            "without them that input is never trained"
+        )
 
     def batch_starts(step: int) -> np.ndarray:
         epoch, index = divmod(step, steps_per_epoch)
@@ -598,6 +611,12 @@ def _train(
             else ("from the given weights" if init_params is not None else "from scratch")
         )
         say(f"training {start}; stops at the first of: {'; '.join(bounds)}")
+        unused = [r for r in config.augment.rates if not rate_patterns([r], data_fps)]
+        if unused:
+            say(
+                f"--rates {' '.join(f'{r:g}' for r in unused)}: nothing to emulate (at or above the data's "
+                f"{data_fps:.3g} fps, the tracker takes every k-th frame)"
+            )
         if patterns:
             rates = ", ".join(f"{r:g}" for r in config.augment.rates if rate_patterns([r], data_fps))
             say(

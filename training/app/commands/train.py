@@ -186,7 +186,7 @@ def run(args: argparse.Namespace) -> int:
     }
     if args.no_augment:
         overrides["augment"] = AugmentConfig(0.0, 0.0, 0.0, 1, **augment_overrides)
-    elif augment_overrides:
+    elif augment_overrides and not args.resume:  # on --resume: compared one by one below
         base = PRESETS[args.preset or "default"].augment
         overrides["augment"] = dataclasses.replace(base, **augment_overrides)
     size_keys = (
@@ -210,6 +210,9 @@ def run(args: argparse.Namespace) -> int:
             preset = PRESETS[args.preset].as_dict()
             given.update({k: v for k, v in preset.items() if k not in overrides})
         have = {**config.as_dict(), **dataclasses.asdict(model_config)}
+        if "augment" not in given:  # only the augmentation settings given (--rates, --rate-fraction)
+            given.update(augment_overrides)
+            have.update({k: getattr(config.augment, k) for k in augment_overrides})
         differ = [
             f"{k}: checkpoint {have[k]!r}, given {v!r}"
             for k, v in sorted(given.items())
@@ -247,6 +250,12 @@ def run(args: argparse.Namespace) -> int:
                 "out to fine-tune it"
             )
         print(f"fine-tuning the model in {args.init} ({model_config})", file=sys.stderr)
+    if model_config.rate_input and not (config.augment.rates and config.augment.rate_fraction > 0):
+        raise ValueError(
+            "the model takes the camera's frame interval (--rate-input, or --init of such a model, as the "
+            "shipped one): give --rates (e.g. --rates 15 25) so that some windows are emulated at those "
+            "rates, or the input is never trained"
+        )
     if args.preset == "quick" and args.minutes is None and stored is None:
         args.minutes = 2.0
         print("--preset quick: a 2-minute budget (--minutes 2)", file=sys.stderr)
