@@ -319,6 +319,18 @@ def test_the_step_compiles_once_in_a_plain_process(tmp_path):
     assert any((tmp_path / "cache").iterdir())
 
 
+def _step_and_batch_labels(tracker, s):
+    """The LLT's labels of session `s` frame by frame through `tracker_step` (T, 3), and `track_batch`'s
+    output (trunk only)."""
+    args = (s["markers"], s["marker_visible"], s["floor_normal_camera"])
+    batch = L.track_batch(tracker, *args, s["timestamps"], legs=False)
+    state, labels = L.init_state(tracker), []
+    for i, t in enumerate(s["timestamps"] - s["timestamps"][0]):
+        state, out = L.tracker_step(tracker, state, *(a[i] for a in args), t)
+        labels.append(np.asarray(out.labels))
+    return np.stack(labels), batch
+
+
 @pytest.mark.parametrize("fps", [15.0, 25.0, 50.0, 60.0])
 def test_data_at_other_rates_is_resampled_the_same_in_step_and_batch(fps):
     from training.data.simulated import simulate_session
@@ -334,13 +346,8 @@ def test_data_at_other_rates_is_resampled_the_same_in_step_and_batch(fps):
     assert float(tracker.model_fps) == 30.0 and (tracker.upsample, tracker.downsample) == L.resampling(
         fps, 30.0
     )
-    args = (s["markers"], s["marker_visible"], s["floor_normal_camera"])
-    batch = L.track_batch(tracker, *args, s["timestamps"], legs=False)
-    state, labels = L.init_state(tracker), []
-    for i, t in enumerate(s["timestamps"] - s["timestamps"][0]):
-        state, out = L.tracker_step(tracker, state, *(a[i] for a in args), t)
-        labels.append(np.asarray(out.labels))
-    np.testing.assert_allclose(np.stack(labels), batch.labels, atol=2e-5)
+    labels, batch = _step_and_batch_labels(tracker, s)
+    np.testing.assert_allclose(labels, batch.labels, atol=2e-5)
     np.testing.assert_allclose(batch.angular_speed, np.asarray(batch.labels)[:, 2] * 30.0, rtol=1e-6)
 
 
@@ -373,13 +380,9 @@ def test_a_rate_input_model_gets_the_cameras_frame_interval_in_step_and_batch():
         t = L.make_tracker(s["template"], s["T_waist_camera"], fps=fps, model=(apply_fn, params, config))
         assert t.model_rate and t.frame_interval == pytest.approx(interval)
     tracker = L.make_tracker(s["template"], s["T_waist_camera"], fps=15.0, model=(apply_fn, params, config))
+    labels, batch = _step_and_batch_labels(tracker, s)
+    np.testing.assert_allclose(labels, batch.labels, atol=2e-5)
     args = (s["markers"], s["marker_visible"], s["floor_normal_camera"])
-    batch = L.track_batch(tracker, *args, s["timestamps"], legs=False)
-    state, labels = L.init_state(tracker), []
-    for i, t in enumerate(s["timestamps"] - s["timestamps"][0]):
-        state, out = L.tracker_step(tracker, state, *(a[i] for a in args), t)
-        labels.append(np.asarray(out.labels))
-    np.testing.assert_allclose(np.stack(labels), batch.labels, atol=2e-5)
     without = L.track_batch(
         dataclasses.replace(tracker, model_rate=False), *args, s["timestamps"], legs=False
     )
