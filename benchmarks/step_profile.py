@@ -2,12 +2,12 @@
 
     .venv/bin/python benchmarks/step_profile.py [--calls 2000] [--rounds 5]
 
-Each part of `llt_jax._tracker._step` is jitted on its own, with the tracker's arrays as constants as
-`StreamingTracker` does, and called on the same frame over and over (the result fetched to the host each
-time, as a live loop does): `dispatch` is a jitted function that returns the state it is given (the
-overhead of a call that takes and returns the tracker's state, without computing); `fit` the rigid fits of both feet and their
-features; `window` pushing them into the window; `model` the LLT's last frame; `legs` the extrapolation,
-the contact lock and the IK; `step` the whole step. The rounds interleave the parts (medians of the
+Each stage of the tracker's chain (`llt_jax.stages`: clock, floor, fits, window, llt, trunk, extrapolate,
+plant_feet, ik) is jitted on its own (its `update`, with the stage's arrays as constants as
+`StreamingTracker` does, on the state and the signals it gets in a warm step), and called on the same
+frame over and over (the result fetched to the host each time, as a live loop does); `dispatch` is a
+jitted function that returns the state it is given (the overhead of a call that takes and returns the
+tracker's state, without computing); `step` the whole step. The rounds interleave the parts (medians of the
 rounds' medians), so that a change in the machine's speed hits every part alike. The compiled step's
 optimised HLO is counted too: its fusions (kernels XLA runs one after another) and other instructions.
 
@@ -27,12 +27,10 @@ import time
 sys.path = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirname(os.path.abspath(__file__))]
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import llt_jax as L  # noqa: E402
-from llt_jax import _tracker as T  # noqa: E402
-from llt_jax._streaming import _constant_step  # noqa: E402
+from llt_jax.stages import run_step  # noqa: E402
 from training.app.track import tracker_for  # noqa: E402
 from training.data.simulated import simulate_session  # noqa: E402
 
@@ -72,47 +70,21 @@ def main() -> int:
     for i in range(200):  # a warm state: a full window, feet seen, the IK converged
         stream.push_markers(m[i], v[i], n[i], t[i])
     state = stream.state
-    frame = T._canonical(m[200], v[200], n[200], t[200] - t[0])
+    frame = (m[200].astype(np.float32), v[200], n[200].astype(np.float32), np.float32(t[200] - t[0]))
     markers, visible, normal, now = frame
 
-    dispatch = jax.jit(lambda s, *_: s)
-    fit = jax.jit(functools.partial(T._features, tracker))
-    push = jax.jit(functools.partial(T._push, tracker))
-    model = jax.jit(
-        lambda w, wv: tracker.apply_fn(
-            tracker.params, w[None], wv[None], last_only=True, **tracker.model_inputs()
+    # the signals each stage gets in this frame's step, from running the chain once on the host
+    signals = {"markers": markers, "marker_visible": visible, "floor_normal_camera": normal, "time": now}
+    parts = {"dispatch": (jax.jit(lambda s, *_: s), (state, *frame))}
+    for stage in tracker.stages:
+        stage_state = state.stages[stage.name]
+        parts[stage.name] = (
+            jax.jit(functools.partial(type(stage).update, stage)),
+            (stage_state, dict(signals)),
         )
-    )
-    legs = jax.jit(functools.partial(T._legs, tracker))
-    step = _constant_step(tracker)
-
-    features, fvis, _, T_camera_foot = fit(markers, visible, normal)
-    window, window_visible = push(
-        state.frames, state.features, state.visible, state.last_features, state.last_visible, features, fvis
-    )
-    T_world_waist = jnp.eye(4, dtype=jnp.float32)
-    parts = {
-        "dispatch": (dispatch, (state, *frame)),
-        "fit": (fit, (markers, visible, normal)),
-        "window": (
-            push,
-            (
-                state.frames,
-                state.features,
-                state.visible,
-                state.last_features,
-                state.last_visible,
-                features,
-                fvis,
-            ),
-        ),
-        "model": (model, (window, window_visible)),
-        "legs": (
-            legs,
-            (state.extrapolation, state.contact, state.q, T_camera_foot, fvis, now, T_world_waist),
-        ),
-        "step": (step, (state, *frame)),
-    }
+        _, signals = run_step([stage], [stage_state], signals)
+    step = L.StreamingTracker(tracker)._step
+    parts["step"] = (step, (state, *frame))
     for fn, a in parts.values():  # compile and warm
         _time(fn, a, 20)
     rounds: dict[str, list[float]] = {k: [] for k in parts}
@@ -121,13 +93,15 @@ def main() -> int:
             rounds[name].append(_time(fn, a, args.calls))
         print(f"round {r + 1}: " + ", ".join(f"{k} {v[-1]:.3f}" for k, v in rounds.items()), flush=True)
     figures = {f"{k}_ms": float(np.median(v)) for k, v in rounds.items()}
-    figures["parts_sum_ms"] = float(sum(figures[f"{k}_ms"] for k in ("fit", "window", "model", "legs")))
+    names = [s.name for s in tracker.stages]
+    figures["stages_sum_ms"] = float(sum(figures[f"{k}_ms"] for k in names))
     figures["step_fusions"], figures["step_instructions"] = hlo_counts(step, state, *frame)
-    figures["model_fusions"], figures["model_instructions"] = hlo_counts(model, window, window_visible)
+    llt, llt_args = parts["llt"]
+    figures["model_fusions"], figures["model_instructions"] = hlo_counts(llt, *llt_args)
     print(
-        f"step {figures['step_ms']:.3f} ms; its parts jitted apart: fit {figures['fit_ms']:.3f}, window "
-        f"{figures['window_ms']:.3f}, model {figures['model_ms']:.3f}, legs {figures['legs_ms']:.3f} "
-        f"(sum {figures['parts_sum_ms']:.3f}; each includes its call's own overhead, which grows with the "
+        f"step {figures['step_ms']:.3f} ms; its stages jitted apart: "
+        + ", ".join(f"{k} {figures[k + '_ms']:.3f}" for k in names)
+        + f" (sum {figures['stages_sum_ms']:.3f}; each includes its call's own overhead, which grows with the "
         f"arrays passed: returning the whole state costs {figures['dispatch_ms']:.3f}); "
         f"the step's HLO: {figures['step_fusions']} fusions in {figures['step_instructions']} instructions"
     )

@@ -21,7 +21,9 @@ from kinematics._geometry import safe_normalize as safe_normalize
 from kinematics._geometry import wrap_angle as wrap_angle
 from kinematics._geometry import yaw_of as yaw_of
 
+from . import stages as stages
 from ._batch import track_batch as track_batch
+from ._build import make_tracker as make_tracker
 from ._cache import enable_compilation_cache as enable_compilation_cache
 from ._camera import CAMERA_FPS as CAMERA_FPS
 from ._camera import DEFAULT_MOUNT as DEFAULT_MOUNT
@@ -50,6 +52,7 @@ from ._metrics import combine_trajectories as combine_trajectories
 from ._metrics import trajectory_metrics as trajectory_metrics
 from ._model import LLTConfig as LLTConfig
 from ._model import LowerLimbTransformer as LowerLimbTransformer
+from ._model import ModelInputs as ModelInputs
 from ._model import init_model as init_model
 from ._model import load_model as load_model
 from ._procrustes import FootFit as FootFit
@@ -63,12 +66,14 @@ from ._tracker import Tracker as Tracker
 from ._tracker import TrackerFrame as TrackerFrame
 from ._tracker import TrackerState as TrackerState
 from ._tracker import init_state as init_state
-from ._tracker import make_tracker as make_tracker
-from ._tracker import resampling as resampling
 from ._tracker import tracker_step as tracker_step
 from ._trajectory import integrate_labels as integrate_labels
+from ._trajectory import integrate_labels_np as integrate_labels_np
+from ._trajectory import integrate_path as integrate_path
 from ._trajectory import labels_from_trajectory as labels_from_trajectory
 from ._trajectory import smooth_heading as smooth_heading
+from .stages import resampling as resampling
+from .stages import slot_rule as slot_rule
 
 __version__ = "0.1.0"
 

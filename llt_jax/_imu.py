@@ -2,8 +2,9 @@
 
 A RealSense D435i carries a BMI055 IMU on the camera's board (`T_camera_imu`, DESIGN.md "Data contracts").
 Per frame the tracker gets the IMU samples since the previous frame as a fixed-size, masked array
-(`MAX_IMU_SAMPLES` rows; `pack_imu` builds it on the host, merging samples in order where more arrive), and
-`imu_step` (pure, jitted inside the tracker's step) does, per frame:
+(`MAX_IMU_SAMPLES` rows, built on the host: `ImuPacker.pack` live, `pack_session_imu` for a whole session,
+merging samples in order where more arrive), and `imu_step` (pure; the tracker's `stages.ImuFusion`)
+does, per frame:
 
 1. **bias**: the gyro is read as still when the frame's samples barely vary about their still run's mean
    and the accelerometer reads about 1 g; a run of still frames longer than `STILL_FRAMES` is averaged
@@ -152,7 +153,7 @@ def imu_step(
     nominal_dt: Array,
     lever: Array,
 ) -> tuple[ImuState, ImuFrame]:
-    """One frame of fusion. samples (M, 8) (`pack_imu`), mask (M,) bool, `frame_dt` the time since the
+    """One frame of fusion. samples (M, 8) (`ImuPacker.pack`), mask (M,) bool, `frame_dt` the time since the
     previous frame (0 for the first), `R_waist_imu` (3, 3) from IMU to waist coordinates
     (`(T_waist_camera @ T_camera_imu)[:3, :3]`), `nominal_dt` 1 / fps, `lever` (3,) the IMU's position
     relative to the waist's origin in IMU axes (`imu_lever`)."""

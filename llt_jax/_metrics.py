@@ -22,6 +22,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ._trajectory import integrate_labels_np
+
 TOLERANCE_LINEAR = (-0.20635, 0.16276)
 TOLERANCE_ANGULAR = (-0.32888, 0.25)
 MIN_SPEED_MPS = 0.1
@@ -75,22 +77,6 @@ def class_metrics(
     return out
 
 
-def integrate(
-    labels: np.ndarray, dt: np.ndarray, p0=(0.0, 0.0), yaw0: float = 0.0
-) -> tuple[np.ndarray, np.ndarray]:
-    """Positions (T + 1, 2) and yaw (T + 1,) from labels (T, 3): DESIGN.md's integration, in float64 numpy
-    (the same recursion as `llt_jax.integrate_labels`, which is the differentiable one)."""
-    labels, dt = np.asarray(labels, np.float64), np.asarray(dt, np.float64)
-    yaw = yaw0 + np.concatenate([[0.0], np.cumsum(labels[:, 2])])
-    c, s = np.cos(yaw[:-1]), np.sin(yaw[:-1])
-    steps = dt[:, None] * np.stack(
-        [c * labels[:, 0] - s * labels[:, 1], s * labels[:, 0] + c * labels[:, 1]], -1
-    )
-    return np.concatenate(
-        [np.asarray(p0, np.float64)[None], np.asarray(p0, np.float64) + np.cumsum(steps, 0)]
-    ), yaw
-
-
 def trajectory_metrics(
     pred: np.ndarray,
     labels: np.ndarray,
@@ -105,12 +91,12 @@ def trajectory_metrics(
     # Poses at the session's T frames (the integration's extra point after the last frame rests on the last
     # frame's estimate, whose label does not exist: a session's last label is never valid).
     if path is None:
-        p_pred, yaw_pred = integrate(pred, dt)
+        p_pred, yaw_pred = integrate_labels_np(pred, dt)
         p_pred, yaw_pred = p_pred[:-1], yaw_pred[:-1]
     else:
         p_pred, yaw_pred = (np.asarray(a, np.float64) for a in path)
         yaw_pred = np.unwrap(yaw_pred)
-    p_true, yaw_true = integrate(labels, dt)
+    p_true, yaw_true = integrate_labels_np(labels, dt)
     p_true, yaw_true = p_true[:-1], yaw_true[:-1]
     # minutes of walking: frames whose true speed or turn rate is not near zero (standing left out)
     lab, step = np.asarray(labels, np.float64), np.asarray(dt, np.float64)

@@ -25,7 +25,7 @@ import functools
 import json
 import pathlib
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -41,6 +41,28 @@ N_FEATURES = 9
 DEFAULT_CHECKPOINT = pathlib.Path(__file__).resolve().parent / "checkpoints" / "default"
 IMU_CHECKPOINT = pathlib.Path(__file__).resolve().parent / "checkpoints" / "imu"
 """The shipped model with IMU inputs (`LLTConfig.imu`), for recordings with a D435i's IMU."""
+
+
+class ModelInputs(NamedTuple):
+    """The model's optional input streams, one pytree for the tracker, its batch path and the trainer.
+    A field is None where the stream is absent; the model then fills it as a frame without it."""
+
+    imu: Array | None = None
+    """Shape: (..., N, N_IMU). The per-frame IMU summary (`llt_jax._imu`), for a model with `imu`."""
+    imu_valid: Array | None = None
+    """Shape: (..., N) bool. Frames with a valid IMU summary."""
+    frame_interval: Array | None = None
+    """Shape: (...,). The camera's frame interval in model frames, for a model with `rate_input` (None: 1,
+    the model's own rate)."""
+
+    def for_model(self, config: LLTConfig) -> ModelInputs:
+        """Only the streams a model of `config` takes (the others dropped, so a jitted caller does not
+        trace them)."""
+        return ModelInputs(
+            imu=self.imu if config.imu else None,
+            imu_valid=self.imu_valid if config.imu else None,
+            frame_interval=self.frame_interval if config.rate_input else None,
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -266,19 +288,14 @@ class LowerLimbTransformer(nnx.Module):
         self.head = StackedLinear(1, c.mlp_hidden, 3, rngs=rngs)
 
     def __call__(
-        self,
-        features: Array,
-        visible: Array,
-        last_only: bool = False,
-        imu: Array | None = None,
-        imu_valid: Array | None = None,
-        frame_interval: Array | None = None,
+        self, features: Array, visible: Array, inputs: ModelInputs | None = None, last_only: bool = False
     ) -> Array:
-        """With `last_only` the output is (..., 1, 3), the last frame's, computed without the other frames'
-        fusion queries and heads (streaming inference; same values as the full output's last frame).
-        `imu` (..., N, N_IMU) and `imu_valid` (..., N) bool: the IMU summary, for a model with `imu`
-        (None: no IMU in any frame). `frame_interval` (...,): the camera's frame interval in model
-        frames, for a model with `rate_input` (None: 1, the model's own rate)."""
+        """features (..., N, 2, 9) and visible (..., N, 2) -> (..., N, 3). `inputs`: the optional streams
+        (`ModelInputs`; None: none of them). With `last_only` the output is (..., 1, 3), the last frame's,
+        computed without the other frames' fusion queries and heads (streaming inference; same values as
+        the full output's last frame)."""
+        inputs = ModelInputs() if inputs is None else inputs
+        imu, imu_valid, frame_interval = inputs.imu, inputs.imu_valid, inputs.frame_interval
         c = self.config
         assert features.shape[-3:] == (c.window, 2, N_FEATURES), features.shape
         assert visible.shape == features.shape[:-1], (visible.shape, features.shape)
@@ -322,7 +339,8 @@ class LowerLimbTransformer(nnx.Module):
         return y * _lift(jnp.asarray(c.label_scale, jnp.float32), y.ndim)
 
 
-ApplyFn = Callable[[Any, Array, Array], Array]
+ApplyFn = Callable[..., Array]
+"""`apply_fn(params, features, visible, inputs=None, last_only=False)`."""
 
 
 def init_model(config: LLTConfig, key: Array) -> tuple[ApplyFn, Any]:
@@ -340,22 +358,9 @@ def make_apply(graphdef: nnx.GraphDef) -> ApplyFn:
     """The pure inference function of a split module: `apply_fn(params, features, visible)`."""
 
     def apply_fn(
-        params: Any,
-        features: Array,
-        visible: Array,
-        last_only: bool = False,
-        imu: Array | None = None,
-        imu_valid: Array | None = None,
-        frame_interval: Array | None = None,
+        params: Any, features: Array, visible: Array, inputs: ModelInputs | None = None, last_only: bool = False
     ) -> Array:
-        return nnx.merge(graphdef, nnx.State(params))(
-            features,
-            visible,
-            last_only=last_only,
-            imu=imu,
-            imu_valid=imu_valid,
-            frame_interval=frame_interval,
-        )
+        return nnx.merge(graphdef, nnx.State(params))(features, visible, inputs, last_only=last_only)
 
     return apply_fn
 

@@ -1,7 +1,7 @@
 """`StreamingTracker`: the tracker's step for live use, with the host-side bookkeeping around it.
 
 It holds the state, takes timestamps in any epoch, packs each frame's IMU samples (`llt_jax._imu.ImuPacker`)
-and runs the OpenCV front end for raw RGB-D frames; the step itself is `llt_jax._tracker._step`, jitted
+and runs the OpenCV front end for raw RGB-D frames; the step itself is the tracker's chain of stages (`llt_jax._tracker._step`), jitted
 with the tracker's arrays as constants (`_constant_step`).
 """
 
@@ -15,7 +15,7 @@ import jax
 import numpy as np
 
 from ._imu import ImuPacker
-from ._tracker import Tracker, TrackerFrame, _canonical, _step, init_state
+from ._tracker import Tracker, TrackerFrame, _step, canonical, init_state
 
 
 def _constant_step(tracker: Tracker) -> Callable:
@@ -112,7 +112,7 @@ class StreamingTracker:
                 pending = [tuple(np.concatenate([p[k] for p in parts]) for k in range(3))]
             extra = self._imu_packer.pack(timestamp, *(pending[0] if pending else (None, None, None)))
         self.state, out = self._step(
-            self.state, *_canonical(markers, marker_visible, floor_normal_camera, t), *extra
+            self.state, *canonical(markers, marker_visible, floor_normal_camera, t), *extra
         )
         return out
 

@@ -9,6 +9,7 @@ At frame i with time step dt_i: `v_i = R_z(psi_i)^T (p_{i+1} - p_i) / dt_i` (for
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
@@ -87,12 +88,34 @@ def integrate_labels(
     theta = labels[..., 2]
     yaw0 = jnp.broadcast_to(yaw0, theta.shape[:-1])[..., None]
     yaw = jnp.concatenate([yaw0, yaw0 + jnp.cumsum(theta, axis=-1)], axis=-1)
-    c, s = jnp.cos(yaw[..., :-1]), jnp.sin(yaw[..., :-1])
-    step_x = dt * (c * labels[..., 0] - s * labels[..., 1])
-    step_y = dt * (s * labels[..., 0] + c * labels[..., 1])
+    return integrate_path(labels[..., :2], dt, yaw[..., :-1], p0), yaw
+
+
+def integrate_path(velocity: ArrayLike, dt: ArrayLike, yaw: ArrayLike, p0: ArrayLike | None = None) -> Array:
+    """The floor path of egocentric velocities `(v_fwd, v_left)` (..., T, 2) over steps `dt` (..., T) on
+    the headings `yaw` (..., T) at the start of each step (the labels' own, or a measured heading's):
+    positions (..., T + 1, 2), index 0 the start `p0` (zeros by default)."""
+    velocity = jnp.asarray(velocity)
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    step_x = dt * (c * velocity[..., 0] - s * velocity[..., 1])
+    step_y = dt * (s * velocity[..., 0] + c * velocity[..., 1])
     steps = jnp.stack([step_x, step_y], axis=-1)
     start = jnp.zeros(steps.shape[:-2] + (1, 2), steps.dtype)
     if p0 is not None:
         start = jnp.broadcast_to(jnp.asarray(p0, dtype=steps.dtype)[..., None, :], start.shape)
-    positions = jnp.concatenate([start, start + jnp.cumsum(steps, axis=-2)], axis=-2)
-    return positions, yaw
+    return jnp.concatenate([start, start + jnp.cumsum(steps, axis=-2)], axis=-2)
+
+
+def integrate_labels_np(
+    labels: np.ndarray, dt: np.ndarray, p0=(0.0, 0.0), yaw0: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """`integrate_labels`' float64 NumPy twin for the evaluation (one session (T, 3), no batch axes):
+    positions (T + 1, 2) and yaw (T + 1,). tests/test_trajectory.py checks it against the JAX one."""
+    labels, dt = np.asarray(labels, np.float64), np.asarray(dt, np.float64)
+    yaw = yaw0 + np.concatenate([[0.0], np.cumsum(labels[:, 2])])
+    c, s = np.cos(yaw[:-1]), np.sin(yaw[:-1])
+    steps = dt[:, None] * np.stack(
+        [c * labels[:, 0] - s * labels[:, 1], s * labels[:, 0] + c * labels[:, 1]], -1
+    )
+    p0 = np.asarray(p0, np.float64)
+    return np.concatenate([p0[None], p0 + np.cumsum(steps, 0)]), yaw

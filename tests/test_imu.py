@@ -204,11 +204,13 @@ def test_the_model_ignores_invalid_imu_inputs():
     vis = jax.random.uniform(jax.random.key(4), (2, 50, 2)) < 0.6
     imu = jax.random.normal(jax.random.key(5), (2, 50, _imu.N_IMU))
     imu_valid = jax.random.uniform(jax.random.key(6), (2, 50)) < 0.5
-    a = apply_fn(params, feats, vis, imu=imu, imu_valid=imu_valid)
-    b = apply_fn(params, feats, vis, imu=jnp.where(imu_valid[..., None], imu, 1e3), imu_valid=imu_valid)
+    a = apply_fn(params, feats, vis, L.ModelInputs(imu=imu, imu_valid=imu_valid))
+    b = apply_fn(
+        params, feats, vis, L.ModelInputs(imu=jnp.where(imu_valid[..., None], imu, 1e3), imu_valid=imu_valid)
+    )
     np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-6)
     none = apply_fn(params, feats, vis)
-    off = apply_fn(params, feats, vis, imu=imu, imu_valid=jnp.zeros((2, 50), bool))
+    off = apply_fn(params, feats, vis, L.ModelInputs(imu=imu, imu_valid=jnp.zeros((2, 50), bool)))
     np.testing.assert_allclose(np.asarray(none), np.asarray(off), atol=1e-6)
     assert not np.allclose(np.asarray(a), np.asarray(none))
 

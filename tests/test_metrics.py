@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import llt_jax
-from llt_jax._metrics import class_metrics, combine_trajectories, integrate, trajectory_metrics
+from llt_jax._metrics import class_metrics, combine_trajectories, trajectory_metrics
+from llt_jax._trajectory import integrate_labels_np as integrate
 
 FPS = 25.0
 

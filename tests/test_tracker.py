@@ -146,7 +146,7 @@ def test_starts_with_no_feet_and_loses_them_for_seconds(session, tracker):
 
 
 def _constant_model(labels):
-    def apply_fn(params, features, visible, last_only=False):
+    def apply_fn(params, features, visible, inputs=None, last_only=False):
         n = 1 if last_only else features.shape[-3]
         return jnp.broadcast_to(jnp.asarray(labels, jnp.float32), (*features.shape[:-3], n, 3))
 

@@ -307,7 +307,7 @@ def test_fine_tuning_weights_add_a_new_input_at_zero():
     x = jnp.asarray(rng.normal(size=(3, 50, 2, 9)), jnp.float32)
     v = jnp.asarray(rng.uniform(size=(3, 50, 2)) < 0.8)
     want = apply_old(old, x, v)
-    got = apply_new(params, x, v, frame_interval=jnp.asarray([1.0, 1.2, 2.0]))
+    got = apply_new(params, x, v, llt_jax.ModelInputs(frame_interval=jnp.asarray([1.0, 1.2, 2.0])))
     np.testing.assert_allclose(np.asarray(got), np.asarray(want), atol=1e-6)
     with pytest.raises(ValueError, match="another model size"):
         merge_init(llt_jax.init_model(llt_jax.LLTConfig(d_foot=32, heads=2), jax.random.key(0))[1], old)

@@ -287,13 +287,13 @@ def emulate_rate(x: Array, visible: Array, p: int, q: int, phase: Array) -> tupl
     IMU stream, S = 1); phase (B,) int in [0, q): the newest camera frame's index mod q. The camera's
     frames are read from the data at their times (linear between the two data frames around one where
     both saw the foot, else the nearer one), then each slot is made from the two frames around it by the
-    tracker's own rule (`llt_jax._tracker.slot_rule`). The window lags the data by `RATE_LAG` slots
+    tracker's own rule (`llt_jax.slot_rule`). The window lags the data by `RATE_LAG` slots
     (its labels must be shifted alike: `emulate_rates`). Exact where the camera's frames fall on data
     frames (15 fps for a 30 fps model), for the feet: at 25 fps the camera's frames between data frames
     are interpolated, and the IMU stream's per-frame summaries (means over a camera frame's own samples
     in the tracker) are approximated by those of the data's frames. The oldest slots, whose earlier
     frame falls before the data window, read the data's first frame instead."""
-    from llt_jax._tracker import slot_rule
+    from llt_jax import slot_rule
 
     tables = _rate_tables(p, q, x.shape[1])
     t = {k: jnp.asarray(v)[phase] for k, v in tables.items() if k != "target"}  # (B, N) each

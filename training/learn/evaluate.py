@@ -26,10 +26,10 @@ from llt_jax._metrics import (
     class_metrics,
     combine_avatar,
     combine_trajectories,
-    integrate,
     trajectory_metrics,
 )
 from llt_jax._model import LLTConfig
+from llt_jax._trajectory import integrate_labels_np
 
 BUCKET = 1024
 
@@ -241,8 +241,8 @@ def plot_report(
             m = np.asarray(s["segment"]) == cls
             axes[1].fill_between(t, -2, 2, where=m, color=color, alpha=0.1, lw=0)
         axes[1].set_ylim(-2, 2)
-        p_true, _ = integrate(lab, dt)
-        p_pred, _ = integrate(pred, dt)
+        p_true, _ = integrate_labels_np(lab, dt)
+        p_pred, _ = integrate_labels_np(pred, dt)
         axes[2].plot(p_true[:, 0], p_true[:, 1], "k", lw=1, label="true")
         axes[2].plot(p_pred[:, 0], p_pred[:, 1], "C1", lw=1, label="integrated LLT")
         axes[2].set_aspect("equal", adjustable="datalim")

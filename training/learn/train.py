@@ -32,7 +32,7 @@ from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from kinematics._atomic import atomic_path
-from llt_jax._model import LLTConfig, apply_for, count_params, init_model
+from llt_jax._model import LLTConfig, ModelInputs, apply_for, count_params, init_model
 from llt_jax.checkpoint import (
     CHECKPOINT_FORMAT,
     read_checkpoint_meta,
@@ -328,12 +328,9 @@ def _augmented_features(
     )
 
 
-def _model_kwargs(model_config: LLTConfig, imu, imu_valid, frame_interval=None) -> dict:
-    """The model's optional inputs: the IMU stream, and the camera's frame interval (`rate_input`)."""
-    out = {"imu": imu, "imu_valid": imu_valid} if model_config.imu else {}
-    if model_config.rate_input and frame_interval is not None:
-        out["frame_interval"] = frame_interval
-    return out
+def _model_inputs(model_config: LLTConfig, imu, imu_valid, frame_interval=None) -> ModelInputs:
+    """The model's optional inputs (the IMU stream, the camera's frame interval) that `model_config` takes."""
+    return ModelInputs(imu=imu, imu_valid=imu_valid, frame_interval=frame_interval).for_model(model_config)
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
@@ -349,7 +346,7 @@ def _eval_step(
     imu=None,
     imu_valid=None,
 ):
-    pred = apply_for(model_config)(params, feats, vis, **_model_kwargs(model_config, imu, imu_valid))
+    pred = apply_for(model_config)(params, feats, vis, inputs=_model_inputs(model_config, imu, imu_valid))
     terms = llt_loss(pred, labels, valid, dt, model_config.label_scale, turn_weight)
     valid = valid.astype(pred.dtype)
     speed_err = jnp.abs(jnp.linalg.norm(pred[..., :2], axis=-1) - jnp.linalg.norm(labels[..., :2], axis=-1))
@@ -377,7 +374,7 @@ def _train_step(
     apply_fn = apply_for(model_config)
 
     def loss_fn(params):
-        pred = apply_fn(params, feats, vis, **_model_kwargs(model_config, imu, imu_valid, frame_interval))
+        pred = apply_fn(params, feats, vis, inputs=_model_inputs(model_config, imu, imu_valid, frame_interval))
         terms = llt_loss(
             pred, labels, valid, dt, model_config.label_scale, config.turn_weight, config.drift_weight
         )
