@@ -15,7 +15,7 @@ version over a one-hour session, and memory.
   model, against the vision-only tracker, in alternating blocks of frames (5 rounds; medians), without the
   vision front end: `step_ms_p50_imu` and the difference `imu_overhead_ms` (target: within 0.3 ms).
 - Live outputs: the tracker's frames (the first 3000 of the hour) sent to `vmc://`, `vrchat://` and
-  `vmt://` at once (`training.app.outputs`, loopback ports with a socket bound on each), each
+  `vmt://` at once (`llt_jax.outputs`, loopback ports with a socket bound on each), each
   `Outputs.send` timed: the conversion to Unity's frames, the OSC encoding (python-osc) and the sends;
   5 rounds, `stream_ms_p50` the median of the rounds' medians (target: within 0.2 ms).
 - Batch: `llt_jax.track_batch` over the whole hour (fits and LLT vectorised, the feet and IK in one scan),
@@ -77,7 +77,7 @@ def stream_send_latency(frames: list, skeleton, rounds: int = 5) -> tuple[list[f
     99th percentile over all rounds."""
     import socket
 
-    from training.app.outputs import open_outputs
+    from llt_jax.outputs import open_outputs
 
     receivers = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(3)]
     for r in receivers:  # bound, so that no "port unreachable" comes back; never read (the kernel drops)

@@ -1,4 +1,4 @@
-"""The live outputs (`training.app.outputs`): VMC, VRChat OSC trackers, VirtualMotionTracker, the JSON line
+"""The live outputs (`llt_jax.outputs`): VMC, VRChat OSC trackers, VirtualMotionTracker, the JSON line
 over UDP and WebSocket, each received by a real server on loopback and decoded.
 
 The poses are checked against the tracker's output converted here, independently of the package's
@@ -26,7 +26,7 @@ from websockets.sync.client import connect
 
 import kinematics as kin
 import llt_jax as L
-from training.app.outputs import SCHEMA, VMC_BONES, open_outputs, parse_output_url
+from llt_jax.outputs import SCHEMA, VMC_BONES, open_outputs, parse_output_url
 
 # Unity from ours, written from the axes: X = right = -(our y, left), Y = up = our z, Z = forward = our x.
 B = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
@@ -359,7 +359,7 @@ def test_osc_addresses_encode_as_python_osc_builders():
     """The outputs' encoding (each address's start encoded once, then the frame's values) gives exactly
     python-osc's builders' bytes, for values that round to float32 in every way and strings of every
     padding."""
-    from training.app.outputs._osc import BUNDLE_HEADER, OscAddress, bundle_dgram
+    from llt_jax.outputs._osc import BUNDLE_HEADER, OscAddress, bundle_dgram
 
     rng = np.random.default_rng(5)
     edge = [0.0, -0.0, 1e-45, -3e-39, 1.0 + 2**-30, 3.4e38, -3.4e38, np.inf, -np.inf, np.nan, 0.1, 1]
@@ -394,7 +394,7 @@ def test_osc_addresses_encode_as_python_osc_builders():
 def test_outputs_send_python_osc_builders_bytes(skeleton, frames):
     """Every datagram the three OSC outputs send is, byte for byte, what python-osc's builders make of the
     same messages (the frame's `UnityPose` values, in the documented order and type tags)."""
-    from training.app.outputs import LegChain, unity_pose
+    from llt_jax.outputs import LegChain, unity_pose
 
     receivers = [UdpReceiver() for _ in range(3)]
     urls = [
@@ -680,7 +680,7 @@ def test_a_slow_websocket_client_misses_frames_and_stalls_nothing(skeleton, fram
 
 
 def test_unity_euler_angles_round_trip_through_scipy():
-    from training.app.outputs import unity_euler_degrees
+    from llt_jax.outputs import unity_euler_degrees
 
     R = Rotation.random(200, random_state=3).as_matrix()
     # and the gimbal locks: pitched straight up or down in Unity (about Unity X = our -y), with a yaw

@@ -11,8 +11,8 @@ import pytest
 from loopback import UdpReceiver
 
 import kinematics as kin
+from llt_jax.outputs import SCHEMA, parse_output_url
 from training.app.cli import main
-from training.app.outputs import SCHEMA, parse_output_url
 from training.data.session import save_session
 from training.data.simulated import simulate_session
 

@@ -133,7 +133,7 @@ def live_sender(
     outputs, realtime: bool, *, preview=None, session=None, colours=None
 ) -> Callable[[int, Any], None]:
     """An `on_frame` for `track_session` that sends each frame to `outputs` (a
-    `training.app.outputs.Outputs`, from `open_outputs`, or None) and to the browser `preview` (a
+    `llt_jax.outputs.Outputs`, from `open_outputs`, or None) and to the browser `preview` (a
     `training.app.preview.Preview`, with the `session`'s markers and the `colours` images where given),
     paced to the session's clock when `realtime`."""
     import time

@@ -152,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
     outputs_urls = args.stream or []
     if outputs_urls:  # opened once now, so that a bad URL is refused before anyone stands to calibrate
         import kinematics as kin
-        from training.app.outputs import open_outputs
+        from llt_jax.outputs import open_outputs
 
         open_outputs(outputs_urls, kin.template_skeleton()).close()
     width, height, camera_fps = _camera_mode(args.camera)
@@ -218,7 +218,7 @@ def run(args: argparse.Namespace) -> int:
                 )
             nonlocal outputs
             if outputs_urls:
-                from training.app.outputs import open_outputs
+                from llt_jax.outputs import open_outputs
 
                 outputs = open_outputs(outputs_urls, stream.tracker.skeleton)
             return stream

@@ -167,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
             "--realtime paces the live stream: give --stream URL (e.g. --stream vmc://127.0.0.1) or --view too"
         )
     if args.stream:
-        from training.app.outputs import parse_output_url
+        from llt_jax.outputs import parse_output_url
 
         for url in args.stream:
             parse_output_url(url)  # a bad --stream is refused before the input is read
@@ -237,7 +237,7 @@ def run(args: argparse.Namespace) -> int:
     outputs = preview = None
     try:
         if args.stream:
-            from training.app.outputs import open_outputs
+            from llt_jax.outputs import open_outputs
 
             outputs = open_outputs(args.stream, session_skeleton(session))
         if args.view:
