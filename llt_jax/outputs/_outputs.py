@@ -1,4 +1,5 @@
-"""`open_outputs`: every output URL of a run behind one `send(frame_index, out)`."""
+"""`open_outputs`: every output URL of a run behind one `send(frame_index, out)`, each opened by its
+registered protocol (`_registry`)."""
 
 from __future__ import annotations
 
@@ -7,13 +8,10 @@ from typing import NamedTuple
 
 from kinematics import Skeleton
 
+from ._json_line import json_line
 from ._pose import DEFAULT_HEAD_OFFSET, LegChain, UnityPose, unity_pose
-from ._udp import UdpJsonOutput, json_line
+from ._registry import Output, OutputSettings, lookup
 from ._url import OutputUrl, parse_output_url
-from ._vmc import VmcOutput
-from ._vmt import VmtOutput
-from ._vrchat import VrchatOutput
-from ._ws import WebSocketOutput
 
 
 class OutputCount(NamedTuple):
@@ -24,8 +22,11 @@ class OutputCount(NamedTuple):
     refused: int
 
 
-class _Frame:
-    """One tracker frame, with what the outputs send computed once, on first use."""
+class OutputFrame:
+    """One tracker frame as every output's `send` gets it, with what the outputs send computed once, on
+    first use: `index` (the frame's index in the run), `out` (the `llt_jax.TrackerFrame` of numpy arrays),
+    `json_line` (`_json_line.json_line`), `pose` (its `UnityPose`; only for outputs that declare
+    `needs_pose`) and `pose_with_head(head_offset)`."""
 
     def __init__(self, index: int, out, outputs: Outputs):
         self.index = index
@@ -56,7 +57,7 @@ class Outputs:
     """The open outputs of a run (from `open_outputs`). `send` each tracker frame; `close` at the end
     (or use it as a context manager); `counts()` / `summary()` for what went out."""
 
-    def __init__(self, outputs: Sequence, skeleton: Skeleton, head_offset=DEFAULT_HEAD_OFFSET):
+    def __init__(self, outputs: Sequence[Output], skeleton: Skeleton, head_offset=DEFAULT_HEAD_OFFSET):
         self.outputs = tuple(outputs)
         self.joint_names = tuple(skeleton.joint_names)
         self.head_offset = tuple(float(v) for v in head_offset)
@@ -70,7 +71,7 @@ class Outputs:
         index in the run (the JSON line's `frame`). Never raises for a receiver that is not there."""
         if self.closed:
             raise ValueError("these outputs are closed")
-        frame = _Frame(frame_index, out, self)
+        frame = OutputFrame(frame_index, out, self)
         for output in self.outputs:
             output.send(frame)
         self.frames += 1
@@ -105,15 +106,6 @@ class Outputs:
         self.close()
 
 
-_OUTPUTS = {
-    "vmc": VmcOutput,
-    "vrchat": VrchatOutput,
-    "vmt": VmtOutput,
-    "udp": UdpJsonOutput,
-    "ws": WebSocketOutput,
-}
-
-
 def open_outputs(
     urls: str | Sequence[str],
     skeleton: Skeleton,
@@ -125,20 +117,22 @@ def open_outputs(
     vmt_index: int = 0,
     vmt_mode: int = 1,
 ) -> Outputs:
-    """Open one output per URL (`vmc://`, `vrchat://`, `vmt://`, `udp://`, `ws://`; README, "Legs in
-    VRChat / Unity / SteamVR"); all URLs are parsed before any opens.
+    """Open one output per URL, each by its registered protocol (`protocols()`: `vmc://`, `vrchat://`,
+    `vmt://`, `udp://`, `ws://` and any registered since; README, "Legs in VRChat / Unity / SteamVR"); all
+    URLs are parsed before any opens.
 
     Args:
       urls: output URLs; each may carry its own options (`vrchat://127.0.0.1?knees=1`), which override
         the keyword defaults below.
-      skeleton: the subject's leg chain (`training.data.session.session_skeleton(session)`): joint names for the
-        JSON line, bone chain for VMC, knees for VRChat.
+      skeleton: the subject's leg chain (`training.data.session.session_skeleton(session)`): joint names
+        for the JSON line, bone chain for VMC, knees for VRChat.
       argument: the command-line flag named in error messages.
       knees: VRChat: also send the knees as trackers 4 and 5.
       head: VRChat: send the head (for VRChat to align its space with the tracker's).
       head_offset: metres from the waist to the head in the waist's heading frame (x forward, y left, z up).
       vmt_index: VMT: the hip's tracker index (the feet take the next two).
       vmt_mode: VMT: 1 = tracker, 7 = tracker in VIVE Tracker compatible mode.
+      (These and `argument` are the `OutputSettings` that every protocol's `open` gets.)
 
     Raises:
       ValueError (one line, naming `argument` and the URL): an unknown scheme, a bad host or port, an
@@ -149,16 +143,14 @@ def open_outputs(
     parsed: list[OutputUrl] = [parse_output_url(u, argument) for u in urls]
     if not parsed:
         raise ValueError(f"{argument}: no output URL given")
+    settings = OutputSettings(argument, knees, head, tuple(head_offset), vmt_index, vmt_mode)
     opened = []
     try:
         for url in parsed:
-            cls = _OUTPUTS[url.scheme]
-            if url.scheme == "vrchat":
-                opened.append(cls(url, argument, knees=knees, head=head, head_offset=head_offset))
-            elif url.scheme == "vmt":
-                opened.append(cls(url, argument, index=vmt_index, mode=vmt_mode))
-            else:
-                opened.append(cls(url, argument))
+            protocol = lookup(url.scheme)
+            if protocol is None:  # unregistered since it was parsed
+                raise ValueError(f"{argument} {url.text!r}: {url.scheme}:// is no longer registered")
+            opened.append(protocol.open(url, settings))
         return Outputs(opened, skeleton, head_offset)
     except BaseException:
         for output in opened:

@@ -1,118 +1,17 @@
-"""A UDP socket that never blocks the tracker and never raises for a missing receiver, and the JSON line.
+"""`udp://HOST:PORT` (port required): the JSON line (`_json_line`), one datagram per frame, fire and forget.
 
-The JSON line (`udp://HOST:PORT`, and `ws://` sends the same text): one UTF-8 JSON object per frame,
-terminated by a newline, schema `SCHEMA` (README, "Live stream"):
-
-    {"schema": "llt-jax/avatar/1", "frame": 12, "t": 0.48,
-     "trunk": {"position": [x, y, z], "quaternion_wxyz": [w, x, y, z], "yaw": rad},
-     "velocity": {"forward": m/s, "left": m/s, "turn": rad/s},
-     "feet": {"left": {"position": [...], "quaternion_wxyz": [...], "visible": true, "fit": 2}, "right": {...}},
-     "joints": {"left_hip_rotation": rad, ...}}
-
-Positions are metres in the world frame (right-handed, z up, x = the initial heading), quaternions
-w-first; `fit` is 2 for a 3D fit, 1 for a planar fit, 0 when the foot is extrapolated.
+A line over `MAX_DATAGRAM` bytes is not sent (counted as refused); a receiver that is not there is counted,
+never raised (`UdpSender`).
 """
 
 from __future__ import annotations
 
-import json
-import math
-import socket
-from collections.abc import Sequence
-
-import numpy as np
-
-from kinematics.geometry_np import quat_from_matrix
-
+from ._registry import OutputSettings, Protocol, register
+from ._udp_socket import UdpSender
 from ._url import OutputUrl
 
-SCHEMA = "llt-jax/avatar/1"
 MAX_DATAGRAM = 65000
-
-
-def _finite_or_null(value):
-    """`value` with every non-finite float as None (JSON null), which every parser (Unity's too) reads;
-    the same rule as `training.data.session.json_safe`, which this package may not import."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite_or_null(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite_or_null(v) for v in value]
-    return value
-
-
-def frame_message(frame: int, out, joint_names: Sequence[str]) -> dict:
-    """The JSON-ready message of one frame of a `llt_jax.TrackerFrame` (numpy or JAX arrays, no time axis)."""
-    T = np.asarray(out.T_world_waist, np.float64)
-    feet = np.asarray(out.Ts_world_foot, np.float64)
-    fit = np.asarray(out.fit_kind)
-    labels = np.asarray(out.labels, np.float64)
-    q = np.asarray(out.q, np.float64)
-    quats = quat_from_matrix(np.concatenate([T[None, :3, :3], feet[:, :3, :3]])).tolist()  # w >= 0
-    return {
-        "schema": SCHEMA,
-        "frame": int(frame),
-        "t": float(out.time),
-        "trunk": {
-            "position": T[:3, 3].tolist(),
-            "quaternion_wxyz": quats[0],
-            "yaw": float(np.arctan2(T[1, 0], T[0, 0])),
-        },
-        "velocity": {"forward": float(labels[0]), "left": float(labels[1]), "turn": float(out.angular_speed)},
-        "feet": {
-            side: {
-                "position": feet[f, :3, 3].tolist(),
-                "quaternion_wxyz": quats[1 + f],
-                "visible": bool(fit[f] > 0),
-                "fit": int(fit[f]),
-            }
-            for f, side in enumerate(("left", "right"))
-        },
-        "joints": dict(zip(joint_names, q.tolist(), strict=True)),
-    }
-
-
-def json_line(frame: int, out, joint_names: Sequence[str]) -> bytes:
-    """`frame_message` as one UTF-8 JSON line (non-finite numbers as null)."""
-    text = json.dumps(
-        _finite_or_null(frame_message(frame, out, joint_names)), separators=(",", ":"), allow_nan=False
-    )
-    return (text + "\n").encode()
-
-
-class UdpSender:
-    """A non-blocking UDP socket connected to the URL's host and port (resolved once, at opening).
-
-    Connected, so that a receiver that is not there shows up: after the host answers a datagram with ICMP
-    "port unreachable", the next send fails with ConnectionRefusedError, which is counted (`refused`), as is
-    a full socket buffer; nothing here raises while sending."""
-
-    def __init__(self, url: OutputUrl, argument: str = "--stream"):
-        try:
-            info = socket.getaddrinfo(url.host, url.port, type=socket.SOCK_DGRAM)[0]
-        except (socket.gaierror, UnicodeError) as err:
-            raise ValueError(f"{argument} {url.text!r}: cannot resolve host {url.host!r} ({err})") from None
-        self.sock = socket.socket(info[0], socket.SOCK_DGRAM)
-        self.sock.setblocking(False)
-        try:
-            self.sock.connect(info[4])
-        except OSError as err:
-            self.sock.close()
-            raise ValueError(
-                f"{argument} {url.text!r}: cannot send to {url.host}:{url.port} ({err})"
-            ) from None
-
-    def send(self, data: bytes) -> bool:
-        """Send one datagram; False where the network refused it (nobody listening, buffer full)."""
-        try:
-            self.sock.send(data)
-        except OSError:
-            return False
-        return True
-
-    def close(self) -> None:
-        self.sock.close()
+"""Bytes: the largest JSON line sent as one UDP datagram (IPv4's limit is 65507)."""
 
 
 class UdpJsonOutput:
@@ -139,3 +38,12 @@ class UdpJsonOutput:
 
     def close(self) -> None:
         self.sender.close()
+
+
+def _open(url: OutputUrl, settings: OutputSettings) -> UdpJsonOutput:
+    return UdpJsonOutput(url, settings.argument)
+
+
+PROTOCOL = register(
+    Protocol(scheme="udp", default_port=None, help="the JSON line, one datagram per frame", open=_open)
+)

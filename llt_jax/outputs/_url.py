@@ -1,16 +1,7 @@
 """Output URLs: `SCHEME://HOST[:PORT][?OPTION=VALUE&...]`, parsed once and refused with one line.
 
-The schemes and their default ports (those of the receiving programs):
-
-| scheme | receiver | default port |
-|---|---|---|
-| `vmc` | a VMC protocol Marionette (EVMC4U, VSeeFace, VirtualMotionCapture's receiver) | 39539 |
-| `vrchat` | VRChat's OSC trackers | 9000 |
-| `vmt` | VirtualMotionTracker's SteamVR driver | 39570 |
-| `udp` | the JSON line, one datagram per frame (port required) | - |
-| `ws` | the JSON line to every client of a WebSocket server the tracker hosts (port required) | - |
-
-Options go in the query string, per URL (`vrchat://127.0.0.1?knees=1`); `OPTIONS` lists them.
+The schemes, their default ports and their options are the registered protocols' (`_registry`). Options go
+in the query string, per URL (`vrchat://127.0.0.1?knees=1`); the helpers below read their values.
 """
 
 from __future__ import annotations
@@ -20,29 +11,7 @@ import re
 import urllib.parse
 from typing import NamedTuple
 
-DEFAULT_PORTS: dict[str, int | None] = {"vmc": 39539, "vrchat": 9000, "vmt": 39570, "udp": None, "ws": None}
-"""Per scheme, the port used when the URL gives none (None: the URL must give one)."""
-
-OPTIONS: dict[str, dict[str, str]] = {
-    "vmc": {},
-    "vrchat": {
-        "knees": "0 or 1: also send the knees as trackers 4 (left) and 5 (right) (default 0)",
-        "head": "0 or 1: send /tracking/trackers/head for VRChat to align the spaces (default 1)",
-        "head_offset": "X,Y,Z: the head in metres from the waist in its heading frame (x fwd, y left, z up)",
-    },
-    "vmt": {
-        "index": "the first of the three VMT tracker indices (hip, left foot, right foot; default 0, max 55)",
-        "mode": "VMT's enable value: 1 = tracker (default), 7 = tracker in VIVE Tracker compatible mode",
-    },
-    "udp": {},
-    "ws": {},
-}
-"""Per scheme, the query options it takes and what they mean."""
-
-URL_FORMS = (
-    "vmc://HOST[:PORT] (default port 39539), vrchat://HOST[:PORT] (default 9000), "
-    "vmt://HOST[:PORT] (default 39570), udp://HOST:PORT or ws://HOST:PORT, PORT in 1-65535"
-)
+from ._registry import lookup, protocols, url_forms
 
 _LABEL = r"[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?"
 _HOSTNAME = re.compile(rf"^(?=.{{1,253}}$){_LABEL}(\.{_LABEL})*\.?$")
@@ -53,13 +22,13 @@ class OutputUrl(NamedTuple):
     """One parsed output URL."""
 
     scheme: str
-    """One of `DEFAULT_PORTS`."""
+    """A registered protocol's scheme (`protocols()`), lower case."""
     host: str
     """A host name or an IP address (IPv6 without brackets)."""
     port: int
     """1-65535: the URL's, or the scheme's default."""
     options: dict[str, str]
-    """Query options (names checked against `OPTIONS[scheme]`, values checked by the output)."""
+    """Query options (names checked against the protocol's `options`, values checked by the output)."""
     text: str
     """The URL as given."""
 
@@ -73,13 +42,19 @@ def _valid_host(host: str) -> bool:
 
 
 def parse_output_url(url: str, argument: str = "--stream") -> OutputUrl:
-    """Parse `url`; a one-line ValueError naming `argument` and the valid forms for anything else."""
-    expected = f"{argument}: expected {URL_FORMS}, got {url!r}"
+    """Parse `url`; a one-line ValueError naming `argument` and the registered protocols' URL forms for
+    anything else (and, for an unknown scheme, the registered schemes)."""
+    expected = f"{argument}: expected {url_forms()}, got {url!r}"
     if not isinstance(url, str):
         raise ValueError(expected)
     parsed = urllib.parse.urlsplit(url)
     scheme = parsed.scheme.lower()
-    if scheme not in DEFAULT_PORTS or "@" in parsed.netloc or parsed.fragment:
+    protocol = lookup(scheme)
+    if protocol is None:
+        registered = ", ".join(p.scheme for p in protocols())
+        what = f"unknown scheme {scheme!r}" if scheme else "no scheme"
+        raise ValueError(f"{expected} ({what}; registered: {registered})")
+    if "@" in parsed.netloc or parsed.fragment:
         raise ValueError(expected)
     if parsed.path not in ("", "/"):
         raise ValueError(f"{expected} (a URL here has no path)")
@@ -91,7 +66,7 @@ def parse_output_url(url: str, argument: str = "--stream") -> OutputUrl:
     if not host or not _valid_host(host) or port == 0:
         raise ValueError(expected)
     if port is None:
-        port = DEFAULT_PORTS[scheme]
+        port = protocol.default_port
         if port is None:
             raise ValueError(f"{expected} ({scheme}:// needs a port)")
     try:
@@ -103,7 +78,7 @@ def parse_output_url(url: str, argument: str = "--stream") -> OutputUrl:
             f"{argument} {url!r}: cannot read the options {parsed.query!r} (use NAME=VALUE&...)"
         ) from None
     options: dict[str, str] = {}
-    allowed = OPTIONS[scheme]
+    allowed = protocol.options
     for key, value in pairs:
         if key not in allowed:
             takes = ", ".join(sorted(allowed)) if allowed else "no options"

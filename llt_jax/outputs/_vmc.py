@@ -21,7 +21,8 @@ from __future__ import annotations
 
 from ._osc import OscAddress, OscSenderOutput, bundle_dgram
 from ._pose import VMC_BONES
-from ._udp import UdpSender
+from ._registry import OutputSettings, Protocol, register
+from ._udp_socket import UdpSender
 from ._url import OutputUrl
 
 CALIBRATED = 3
@@ -56,3 +57,18 @@ class VmcOutput(OscSenderOutput):
         messages.append(_OK[bool(pose.feet_seen.any())])
         messages.append(_TIME.dgram([pose.time]))
         self._send_all([bundle_dgram(messages)])
+
+
+def _open(url: OutputUrl, settings: OutputSettings) -> VmcOutput:
+    return VmcOutput(url, settings.argument)
+
+
+PROTOCOL = register(
+    Protocol(
+        scheme="vmc",
+        default_port=39539,
+        help="the VMC protocol as a Performer (root, hips, leg bones) to a Marionette such as EVMC4U or "
+        "VSeeFace",
+        open=_open,
+    )
+)

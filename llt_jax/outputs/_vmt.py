@@ -18,7 +18,8 @@ from __future__ import annotations
 
 from ._osc import OscAddress, OscSenderOutput
 from ._pose import TRACKERS
-from ._udp import UdpSender
+from ._registry import OutputSettings, Protocol, register
+from ._udp_socket import UdpSender
 from ._url import OutputUrl, int_option
 
 TRACKER_MODES = (1, 7)
@@ -56,3 +57,23 @@ class VmtOutput(OscSenderOutput):
             disable = [index, DISABLE, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
             self.sender.send(OscAddress(ADDRESS, TYPE_TAGS, disable).dgram())
         super().close()
+
+
+def _open(url: OutputUrl, settings: OutputSettings) -> VmtOutput:
+    return VmtOutput(url, settings.argument, index=settings.vmt_index, mode=settings.vmt_mode)
+
+
+PROTOCOL = register(
+    Protocol(
+        scheme="vmt",
+        default_port=39570,
+        help="SteamVR trackers through VirtualMotionTracker: hip and feet, disabled on closing",
+        open=_open,
+        options={
+            "index": "N: the first of the three tracker indices, hip, left foot, right foot: 0 to 55 "
+            "(default 0)",
+            "mode": "1|7: VMT's enable value, 1 tracker or 7 tracker in VIVE Tracker compatible mode "
+            "(default 1)",
+        },
+    )
+)

@@ -22,7 +22,8 @@ from __future__ import annotations
 
 from ._osc import OscAddress, OscSenderOutput
 from ._pose import DEFAULT_HEAD_OFFSET, TRACKERS
-from ._udp import UdpSender
+from ._registry import OutputSettings, Protocol, register
+from ._udp_socket import UdpSender
 from ._url import OutputUrl, flag_option, vector_option
 
 
@@ -70,3 +71,25 @@ class VrchatOutput(OscSenderOutput):
             datagrams.append(position.dgram(positions[k]))
             datagrams.append(rotation.dgram(angles[k]))
         self._send_all(datagrams)
+
+
+def _open(url: OutputUrl, settings: OutputSettings) -> VrchatOutput:
+    return VrchatOutput(
+        url, settings.argument, knees=settings.knees, head=settings.head, head_offset=settings.head_offset
+    )
+
+
+PROTOCOL = register(
+    Protocol(
+        scheme="vrchat",
+        default_port=9000,
+        help="VRChat's OSC trackers: hip, feet, optionally the knees, and the head for aligning the spaces",
+        open=_open,
+        options={
+            "knees": "0|1: also send the knees as trackers 4 and 5, left and right (default 0)",
+            "head": "0|1: send /tracking/trackers/head for VRChat to align the spaces (default 1)",
+            "head_offset": "X,Y,Z: the head in metres from the waist in its heading frame, x forward, "
+            "y left, z up",
+        },
+    )
+)

@@ -1,4 +1,5 @@
-"""`ws://HOST:PORT`: the JSON line (`_udp.json_line`) to every client of a WebSocket server the tracker hosts.
+"""`ws://HOST:PORT` (port required): the JSON line (`_json_line`) to every client of a WebSocket server
+the tracker hosts.
 
 The server (the `websockets` library) runs in a background thread with its own asyncio event loop. The
 tracker's thread only hands each frame's line to that loop (`call_soon_threadsafe`: it never waits), and
@@ -16,6 +17,7 @@ import threading
 from websockets.asyncio.server import ServerConnection, broadcast, serve
 from websockets.exceptions import ConnectionClosed
 
+from ._registry import OutputSettings, Protocol, register
 from ._url import OutputUrl
 
 MAX_BUFFER = 1 << 18
@@ -109,3 +111,17 @@ class WebSocketOutput:
         if self.thread.is_alive() and self._stop is not None:
             self.loop.call_soon_threadsafe(self._stop.set)
             self.thread.join(timeout=15)
+
+
+def _open(url: OutputUrl, settings: OutputSettings) -> WebSocketOutput:
+    return WebSocketOutput(url, settings.argument)
+
+
+PROTOCOL = register(
+    Protocol(
+        scheme="ws",
+        default_port=None,
+        help="the JSON line to every client of a WebSocket server the tracker hosts on HOST:PORT",
+        open=_open,
+    )
+)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import pathlib
 
+from ._stream import add_stream_argument
+
 
 def register(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser(
@@ -17,7 +19,7 @@ def register(subparsers) -> argparse.ArgumentParser:
             "status line says what is missing ('left toe tip marker (red) not seen', 'floor not found') "
             "until the marker template, the floor (the camera's pitch and height) and the leg lengths are "
             "measured. With --profile FILE.json they are saved and the next run starts tracking at once. "
-            "Every frame's avatar goes to the --stream outputs (VMC, VRChat, VirtualMotionTracker, JSON) "
+            "Every frame's avatar goes to the --stream outputs (VR and game engines, JSON lines) "
             "and the --view browser preview. Ctrl-C stops and keeps the session tracked so far: "
             "DIR/session.npz (for llt track), DIR/track.npz, DIR/avatar.bvh and DIR/live.json."
         ),
@@ -56,13 +58,10 @@ def register(subparsers) -> argparse.ArgumentParser:
         help="the camera mount (as llt track's); default: the pitch measured from the floor while standing, "
         "forward and roll from the default mount",
     )
-    parser.add_argument(
-        "--stream",
-        action="append",
-        default=None,
-        metavar="URL",
-        help="send every frame to vmc://HOST[:PORT], vrchat://HOST[:PORT], vmt://HOST[:PORT], udp://HOST:PORT "
-        "or ws://HOST:PORT (repeat for several; README, 'Legs in VRChat / Unity / SteamVR')",
+    add_stream_argument(
+        parser,
+        "send every frame to URL; repeat for several (README, 'Legs in VRChat / Unity / SteamVR'): "
+        "%(protocols)s",
     )
     parser.add_argument("--view", action="store_true", help="serve the browser preview (its URL is printed)")
     parser.add_argument("--view-port", type=int, default=8080, help="the preview's port (default 8080)")

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import pathlib
 
+from ._stream import add_stream_argument
+
 
 def register(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser(
@@ -24,15 +26,10 @@ def register(subparsers) -> argparse.ArgumentParser:
     parser.add_argument(
         "--checkpoint", default=None, help="model checkpoint directory (default: the shipped model)"
     )
-    parser.add_argument(
-        "--stream",
-        action="append",
-        default=None,
-        metavar="URL",
-        help="send every frame live; repeat for several: vmc://HOST[:PORT] (VMC protocol, default port "
-        "39539), vrchat://HOST[:PORT] (VRChat OSC trackers, 9000), vmt://HOST[:PORT] (VirtualMotionTracker, "
-        "39570), udp://HOST:PORT (a JSON line per datagram), ws://HOST:PORT (the JSON line to WebSocket "
-        "clients of a server on HOST:PORT); README, 'Legs in VRChat / Unity / SteamVR'",
+    add_stream_argument(
+        parser,
+        "send every frame live; repeat for several (README, 'Legs in VRChat / Unity / SteamVR'): "
+        "%(protocols)s",
     )
     parser.add_argument(
         "--realtime",
