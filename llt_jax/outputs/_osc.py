@@ -4,9 +4,9 @@ The outputs send the same few addresses every frame, so each address's start (th
 string and any arguments that never change, e.g. a VMC bone name or a VMT tracker index) is encoded once,
 by `pythonosc.parsing.osc_types`, into an `OscAddress`; a frame then appends its values, each encoded by
 the same `osc_types.write_float` / `write_int` / `write_string` that `OscMessageBuilder.build` calls, in
-the same order: the bytes are exactly those of python-osc's builders (tests/test_outputs.py compares them)
-without the builders' cost of parsing every datagram they build again. A bundle is python-osc's bundle
-header (built once by `OscBundleBuilder`) followed by each message's size and bytes, as
+the same order: the bytes are exactly those of python-osc's builders (tests/test_outputs_osc.py compares
+them) without the builders' cost of parsing every datagram they build again. A bundle is python-osc's
+bundle header (built once by `OscBundleBuilder`) followed by each message's size and bytes, as
 `OscBundleBuilder.build` writes them.
 
 `osc_message` and `osc_bundle` build through python-osc's builders: the reference the fast path is held to.
