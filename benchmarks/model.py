@@ -35,7 +35,7 @@ import torch  # noqa: E402
 
 import kinematics  # noqa: E402, F401
 from llt_jax import LLTConfig, init_model  # noqa: E402
-from llt_jax._model import count_params as jax_count_params  # noqa: E402
+from llt_jax.model import count_params as jax_count_params  # noqa: E402
 from training.learn.losses import llt_loss  # noqa: E402
 
 sys.path.append(str(pathlib.Path(_HERE)))

@@ -15,7 +15,7 @@ import math
 import torch
 from torch import nn
 
-from llt_jax._model import DIFFERENCE_SCALE
+from llt_jax.model import DIFFERENCE_SCALE
 
 
 class Block(nn.Module):

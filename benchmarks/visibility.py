@@ -101,7 +101,8 @@ def figure(path: str) -> None:
     from matplotlib.figure import Figure
     from matplotlib.patches import Ellipse
 
-    from llt_jax import DEFAULT_MOUNT, mount_transform
+    from llt_jax import DEFAULT_MOUNT
+    from llt_jax.camera import mount_transform
 
     fig = Figure(figsize=(11, 4.6))
     FigureCanvasAgg(fig)

@@ -1,7 +1,12 @@
 """The differentiable leg chain (skeletons, FK, IK, calibration, extrapolation, planted feet, URDF, BVH, the
-avatar) and the project's geometry: `kinematics._geometry` (JAX; its public names are re-exported by
-`llt_jax`) and `kinematics.geometry_np` (NumPy, for host-side code). Imports nothing of ours."""
+avatar), the project's geometry as two public namespaces, `kinematics.geometry` (JAX, used by `llt_jax`)
+and `kinematics.geometry_np` (NumPy, for host-side code), and the atomic file writes the BVH writer and the
+command line share. Imports nothing of ours."""
 
+from . import geometry as geometry
+from . import geometry_np as geometry_np
+from ._atomic import atomic_path as atomic_path
+from ._atomic import atomic_write as atomic_write
 from ._avatar import M_FILE_FROM_OURS as M_FILE_FROM_OURS
 from ._avatar import M_UNITY_FROM_OURS as M_UNITY_FROM_OURS
 from ._avatar import avatar_bvh_skeleton as avatar_bvh_skeleton
@@ -35,6 +40,8 @@ from ._fk import link_rotations_translations as link_rotations_translations
 from ._ik import analytic_ik as analytic_ik
 from ._ik import pose_error as pose_error
 from ._ik import solve_ik as solve_ik
+from ._skeleton import ANKLE_HEIGHT_PER_LEG as ANKLE_HEIGHT_PER_LEG
+from ._skeleton import HIP_DROP as HIP_DROP
 from ._skeleton import LEG_JOINTS as LEG_JOINTS
 from ._skeleton import BodyDims as BodyDims
 from ._skeleton import LegGeometry as LegGeometry

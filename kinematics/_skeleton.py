@@ -79,8 +79,10 @@ _AXES = {
 # project's (the simulator's and the BVH importer's subject field): hip joint centre to ankle joint,
 # thigh + shank. The shod ankle height and the belt above the hips follow the simulator's middle values.
 _THIGH_FRACTION = 0.245 / 0.491
-_ANKLE_HEIGHT_PER_LEG = 0.095 / 0.85
-_HIP_DROP = 0.06  # hip joint centres below the waist (belt) origin, metres
+ANKLE_HEIGHT_PER_LEG = 0.095 / 0.85  # shod ankle height as a fraction of leg_length
+HIP_DROP = 0.06  # hip joint centres below the waist (belt) origin, metres
+# TODO: issue 24 moves: training/app/live.py still imports the old private names; drop these then.
+_ANKLE_HEIGHT_PER_LEG, _HIP_DROP = ANKLE_HEIGHT_PER_LEG, HIP_DROP
 _HEEL_PER_FOOT = 0.22  # heel behind the ankle, fraction of foot length
 _BALL_PER_FOOT = 0.55  # ball of the foot (toe joint) ahead of the ankle
 
@@ -190,7 +192,7 @@ def template_skeleton(dims: BodyDims | None = None, with_toes: bool = False) -> 
         if not (math.isfinite(value) and value > 0.0):
             raise ValueError(f"BodyDims.{name} must be a positive length in metres, got {value}")
     thigh = _THIGH_FRACTION * leg
-    return _build_template(thigh, leg - thigh, width, _HIP_DROP, foot, _ANKLE_HEIGHT_PER_LEG * leg, with_toes)
+    return _build_template(thigh, leg - thigh, width, HIP_DROP, foot, ANKLE_HEIGHT_PER_LEG * leg, with_toes)
 
 
 def skeleton_from_subject(subject: dict, with_toes: bool = False) -> Skeleton:
@@ -204,9 +206,9 @@ def skeleton_from_subject(subject: dict, with_toes: bool = False) -> Skeleton:
         thigh=thigh,
         shank=shank,
         hip_width=float(subject.get("hip_width", BodyDims().hip_width)),
-        hip_drop=float(subject.get("hip_drop", _HIP_DROP)),
+        hip_drop=float(subject.get("hip_drop", HIP_DROP)),
         foot_length=float(subject.get("foot_length", BodyDims().foot_length)),
-        ankle_height=float(subject.get("ankle_height", _ANKLE_HEIGHT_PER_LEG * (thigh + shank))),
+        ankle_height=float(subject.get("ankle_height", ANKLE_HEIGHT_PER_LEG * (thigh + shank))),
     )
     for name, value in values.items():
         if not (math.isfinite(value) and value > 0.0):

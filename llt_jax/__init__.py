@@ -3,45 +3,30 @@
 Markers on the shoes -> foot poses (`fit_feet`) -> features -> Lower Limb Transformer -> egocentric
 velocity and turn -> integrated trunk trajectory. Batching: geometry broadcasts over leading axes.
 The camera model and the marker layout are host-side NumPy descriptions shared by every stage.
-Three namespaces load on first use: `llt_jax.vision` (OpenCV front end), `llt_jax.recording` (RGB-D
-recordings, RealSense) and `llt_jax.checkpoint` (Orbax checkpoint I/O).
+
+The top level holds what a user of the method needs; the rest is grouped in namespaces: `llt_jax.camera`
+(rig, mount, intrinsics, projection), `llt_jax.markers` (the layout, its colours and indices),
+`llt_jax.metrics` (the evaluation figures), `llt_jax.model` (the LLT), `llt_jax.imu` (IMU packing and
+fusion); the geometry is `kinematics.geometry`. Three namespaces load on first use: `llt_jax.vision`
+(OpenCV front end), `llt_jax.recording` (RGB-D recordings, RealSense) and `llt_jax.checkpoint` (Orbax
+checkpoint I/O).
 """
 
-from kinematics._geometry import floor_frame as floor_frame
-from kinematics._geometry import invert_transform as invert_transform
-from kinematics._geometry import make_transform as make_transform
-from kinematics._geometry import matrix_from_rot6d as matrix_from_rot6d
-from kinematics._geometry import planar_pose as planar_pose
-from kinematics._geometry import rot6d_from_matrix as rot6d_from_matrix
-from kinematics._geometry import rot_z as rot_z
-from kinematics._geometry import safe_arctan2 as safe_arctan2
-from kinematics._geometry import safe_div as safe_div
-from kinematics._geometry import safe_norm as safe_norm
-from kinematics._geometry import safe_normalize as safe_normalize
-from kinematics._geometry import wrap_angle as wrap_angle
-from kinematics._geometry import yaw_of as yaw_of
-
+from . import camera as camera
+from . import imu as imu
+from . import markers as markers
+from . import metrics as metrics
+from . import model as model
 from ._batch import track_batch as track_batch
 from ._cache import enable_compilation_cache as enable_compilation_cache
-from ._camera import CAMERA_FPS as CAMERA_FPS
 from ._camera import DEFAULT_MOUNT as DEFAULT_MOUNT
-from ._camera import PORTRAIT_ROLL_DEG as PORTRAIT_ROLL_DEG
 from ._camera import CameraRig as CameraRig
 from ._camera import Mount as Mount
-from ._camera import mount_transform as mount_transform
-from ._camera import project as project
-from ._camera import unproject as unproject
 from ._imu import MAX_IMU_SAMPLES as MAX_IMU_SAMPLES
 from ._imu import ImuPacker as ImuPacker
 from ._imu import pack_session_imu as pack_session_imu
-from ._markers import DEFAULT_COLOURS as DEFAULT_COLOURS
 from ._markers import DEFAULT_LAYOUT as DEFAULT_LAYOUT
-from ._markers import LATERAL as LATERAL
-from ._markers import MEDIAL as MEDIAL
-from ._markers import TOE as TOE
-from ._markers import MarkerColour as MarkerColour
 from ._markers import MarkerLayout as MarkerLayout
-from ._markers import marker_normals as marker_normals
 from ._markers import shoe_template as shoe_template
 from ._metrics import avatar_metrics as avatar_metrics
 from ._metrics import class_metrics as class_metrics
@@ -65,6 +50,7 @@ from ._tracker import TrackerState as TrackerState
 from ._tracker import init_state as init_state
 from ._tracker import make_tracker as make_tracker
 from ._tracker import resampling as resampling
+from ._tracker import slot_rule as slot_rule
 from ._tracker import tracker_step as tracker_step
 from ._trajectory import integrate_labels as integrate_labels
 from ._trajectory import labels_from_trajectory as labels_from_trajectory

@@ -17,8 +17,9 @@ from kinematics.geometry_np import rot_y, rot_z
 
 PORTRAIT_ROLL_DEG = -90.0
 """The default mount's roll: the camera on its side, image x toward the toes and image y to the wearer's
-right, so that the sensor's wide (69 degree) field spans the walking direction rather than the width of
-the stance (docs/simulator.md, "The waist camera", has the visibility this buys)."""
+right, so that the sensor's wide field (90 degrees on the default camera, a D455's colour sensor:
+`D455_FOV_DEG`) spans the walking direction rather than the width of the stance (docs/simulator.md, "The
+waist camera", has the visibility this buys)."""
 
 
 class Mount(NamedTuple):

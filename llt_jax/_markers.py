@@ -38,8 +38,8 @@ class MarkerColour:
 
 
 DEFAULT_COLOURS: tuple[MarkerColour, ...] = (
-    # left shoe: toe, lateral, heel; right shoe: toe, lateral, heel. Hues 30 units (60 degrees) apart,
-    # so every marker has its own colour and left and right never share one.
+    # left shoe: toe tip, medial ball, lateral ball (`MARKERS`); right shoe the same. Hues 30 units
+    # (60 degrees) apart, so every marker has its own colour and left and right never share one.
     MarkerColour("left toe tip: red", 0.0),
     MarkerColour("left medial ball: green", 60.0),
     MarkerColour("left lateral ball: blue", 120.0),

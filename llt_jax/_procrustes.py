@@ -28,7 +28,7 @@ import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
-from kinematics._geometry import (
+from kinematics.geometry import (
     floor_frame,
     rot6d_from_matrix,
     rot_z,

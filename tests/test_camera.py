@@ -10,6 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import llt_jax as L
+from llt_jax.camera import mount_transform
+from llt_jax.markers import LATERAL, MEDIAL, TOE, marker_normals
 from training.data import simulated
 from training.sim import observe as cam
 from training.sim import simulator as sim
@@ -40,9 +42,9 @@ def walk() -> sim.Motion:
 
 
 def test_mount_axes_follow_opencv():
-    landscape = L.mount_transform(pitch_down_deg=85.0, forward=0.18, roll_deg=0.0)[:3, :3]
+    landscape = mount_transform(pitch_down_deg=85.0, forward=0.18, roll_deg=0.0)[:3, :3]
     np.testing.assert_allclose(landscape[:, 0], [0.0, -1.0, 0.0], atol=1e-12)  # image x = wearer's right
-    T = L.mount_transform(pitch_down_deg=85.0, forward=0.18)  # the default: on its side
+    T = mount_transform(pitch_down_deg=85.0, forward=0.18)  # the default: on its side
     R = T[:3, :3]
     np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
     assert np.isclose(np.linalg.det(R), 1.0)
@@ -95,15 +97,15 @@ def test_template_layout_and_mirror():
     assert t.shape == (2, 3, 3)
     np.testing.assert_allclose(t[1], t[0] * [1, -1, 1])  # right = left mirrored in y
     for f, side in ((0, 1.0), (1, -1.0)):
-        assert t[f, L.TOE, 0] > t[f, L.MEDIAL, 0] > 0 and t[f, L.TOE, 0] > t[f, L.LATERAL, 0] > 0  # forefoot
-        assert side * t[f, L.LATERAL, 1] > 0.03 and side * t[f, L.MEDIAL, 1] < -0.03  # outer and inner side
+        assert t[f, TOE, 0] > t[f, MEDIAL, 0] > 0 and t[f, TOE, 0] > t[f, LATERAL, 0] > 0  # forefoot
+        assert side * t[f, LATERAL, 1] > 0.03 and side * t[f, MEDIAL, 1] < -0.03  # outer and inner side
         assert np.all(t[f, :, 2] > -0.1) and np.all(t[f, :, 2] < 0.0)  # on the shoe, above the floor
     # the triangle is wide enough for a well-conditioned 3-marker fit: every side at least 6 cm
     sides = np.linalg.norm(t[0][:, None] - t[0][None], axis=-1)[np.triu_indices(3, 1)]
     assert sides.min() > 0.06, sides
     jittered = L.shoe_template(0.27, 0.1, np.random.default_rng(0), jitter=0.004)
     assert 0 < np.abs(jittered - t).max() <= 0.004
-    n = L.marker_normals()
+    n = marker_normals()
     np.testing.assert_allclose(np.linalg.norm(n, axis=-1), 1.0)
 
 
@@ -127,18 +129,18 @@ def test_marker_behind_the_other_leg_is_invisible():
     m = _standing()
     ideal = cam.ObservationNoise.ideal()
     before = cam.observe(m, template, rig, np.random.default_rng(0), ideal)
-    assert before.marker_visible[:, 1, L.TOE].all()
+    assert before.marker_visible[:, 1, TOE].all()
     T_world_camera = m.T_world_waist[0] @ rig.T_waist_camera
     camera = T_world_camera[:3, 3]
-    toe = m.T_world_foot[0, 1, :3, :3] @ template[1, L.TOE] + m.T_world_foot[0, 1, :3, 3]
+    toe = m.T_world_foot[0, 1, :3, :3] @ template[1, TOE] + m.T_world_foot[0, 1, :3, 3]
     # Knee and ankle of the left leg placed on the sight line at 40 % and 70 % of the way down.
     blocked = SimpleNamespace(**vars(m))
     blocked.legs_world = m.legs_world.copy()
     blocked.legs_world[:, 0, 1] = camera + 0.4 * (toe - camera) + [0.0, 0.0, 0.0]
     blocked.legs_world[:, 0, 2] = camera + 0.7 * (toe - camera)
     after = cam.observe(blocked, template, rig, np.random.default_rng(0), ideal)
-    assert not after.marker_visible[:, 1, L.TOE].any()
-    assert not after.in_view[:, 1, L.TOE].any()
+    assert not after.marker_visible[:, 1, TOE].any()
+    assert not after.in_view[:, 1, TOE].any()
     occluded = cam.leg_occlusion(
         before.markers_ideal.astype(np.float64), np.zeros((4, 2, 3, 3)) + [0.0, 0.0, -5.0], 0.08, 0.055
     )

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 import llt_jax as L
+from kinematics import geometry as geo
 from llt_jax._markers import shoe_shape
 from llt_jax._metrics import STAND, STRAIGHT
 from training.sim import visibility
@@ -24,7 +25,7 @@ def test_a_layout_is_one_description_of_the_left_shoe():
     np.testing.assert_allclose(t[0, :, 1], TOP_EDGES.lateral_m)
     np.testing.assert_allclose(t[0, :, 2], np.array(TOP_EDGES.above_sole_m) - 0.1)
     np.testing.assert_allclose(t[1], t[0] * [1, -1, 1])
-    n = L.marker_normals(TOP_EDGES)
+    n = L.markers.marker_normals(TOP_EDGES)
     np.testing.assert_allclose(np.linalg.norm(n, axis=-1), 1.0)
     np.testing.assert_allclose(n[1], n[0] * [1, -1, 1])
     assert len(L.DEFAULT_LAYOUT.colours) == 6 and len({c.hue for c in L.DEFAULT_LAYOUT.colours}) == 6
@@ -45,8 +46,8 @@ def test_calibration_fits_any_layout():
     """The standing calibration of a custom layout recovers its template (planar fit of the nominal shoe)."""
     template = L.shoe_template(layout=TOP_EDGES)
     up = np.array([0.0, -0.6, -0.8])
-    F = np.asarray(L.floor_frame(up), np.float64)
-    R = F @ np.asarray(L.rot_z(np.array([0.3, -0.2])), np.float64)
+    F = np.asarray(geo.floor_frame(up), np.float64)
+    R = F @ np.asarray(geo.rot_z(np.array([0.3, -0.2])), np.float64)
     t = np.array([[0.1, 0.4, 0.6], [-0.1, 0.4, 0.6]])
     markers = np.einsum("fij,fkj->fki", R, template) + t[:, None]
     markers = np.broadcast_to(markers, (5, 2, 3, 3))

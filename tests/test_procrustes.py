@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 import llt_jax as L
+from kinematics import geometry as geo
 
 UP_CAMERA = np.array([0.0, -0.94, -0.34], np.float32)  # camera pitched down: up is -y and a bit -z
 UP_CAMERA /= np.linalg.norm(UP_CAMERA)
@@ -115,9 +116,9 @@ def test_reflected_markers_still_give_a_proper_rotation():
 
 def _planar_motion(rng, n):
     """Foot poses on the floor plane of the camera: flat (z = up), any yaw, any height."""
-    F = np.asarray(L.floor_frame(UP_CAMERA), np.float64)
+    F = np.asarray(geo.floor_frame(UP_CAMERA), np.float64)
     yaw = rng.uniform(-np.pi, np.pi, (n, 2))
-    Rz = np.asarray(L.rot_z(yaw), np.float64)
+    Rz = np.asarray(geo.rot_z(yaw), np.float64)
     R = F @ Rz
     t = rng.normal(0.0, 0.3, (n, 2, 3)) + np.array([0.0, 0.5, 0.6])
     return R, t, yaw
@@ -152,9 +153,9 @@ def test_planar_fit_keeps_the_foot_flat_when_it_is_tilted():
     assert np.all(np.asarray(fit.fit_kind) == 1)
     Rf = np.asarray(fit.R_camera_foot, np.float64)
     np.testing.assert_allclose(Rf[..., :, 2], np.broadcast_to(UP_CAMERA, Rf.shape[:-1]), atol=1e-5)
-    F = np.asarray(L.floor_frame(UP_CAMERA), np.float64)
-    fitted_yaw = np.asarray(L.yaw_of(np.swapaxes(F, -1, -2) @ Rf))
-    np.testing.assert_allclose(np.asarray(L.wrap_angle(fitted_yaw - yaw)), 0.0, atol=0.01)
+    F = np.asarray(geo.floor_frame(UP_CAMERA), np.float64)
+    fitted_yaw = np.asarray(geo.yaw_of(np.swapaxes(F, -1, -2) @ Rf))
+    np.testing.assert_allclose(np.asarray(geo.wrap_angle(fitted_yaw - yaw)), 0.0, atol=0.01)
 
 
 def _bad_cases():
@@ -292,18 +293,18 @@ def test_features_are_zero_where_invisible_and_in_the_floor_frame_on_request():
     assert feats.shape == (2, 9) and visible.tolist() == [False, True]
     assert np.all(np.asarray(feats[0]) == 0.0)
     np.testing.assert_allclose(feats[1, :3], fit.t_camera_foot[1])
-    np.testing.assert_allclose(L.matrix_from_rot6d(feats[1, 3:]), fit.R_camera_foot[1], atol=1e-6)
+    np.testing.assert_allclose(geo.matrix_from_rot6d(feats[1, 3:]), fit.R_camera_foot[1], atol=1e-6)
     floor_feats, _ = L.features_from_fit(fit, UP_CAMERA)
-    F = np.asarray(L.floor_frame(UP_CAMERA))
+    F = np.asarray(geo.floor_frame(UP_CAMERA))
     np.testing.assert_allclose(floor_feats[1, :3], F.T @ np.asarray(fit.t_camera_foot[1]), atol=1e-6)
 
 
 def test_calibrate_template_from_a_standing_segment_with_missing_frames():
     rng = np.random.default_rng(3)
     template = L.shoe_template()  # the nominal shoe of the default layout: the ankle is where it puts it
-    F = np.asarray(L.floor_frame(UP_CAMERA), np.float64)
+    F = np.asarray(geo.floor_frame(UP_CAMERA), np.float64)
     yaw = np.array([0.15, -0.1])
-    R = F @ np.asarray(L.rot_z(yaw), np.float64)
+    R = F @ np.asarray(geo.rot_z(yaw), np.float64)
     t = np.array([[0.1, 0.45, 0.55], [-0.12, 0.45, 0.55]])
     T = 60
     markers = apply(np.broadcast_to(R, (T, 2, 3, 3)), np.broadcast_to(t, (T, 2, 3)), template)

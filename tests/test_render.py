@@ -62,7 +62,7 @@ def test_images_and_ground_truth(session, rendered):
         u, v = int(round(K[0] * p[0] / p[2] + K[2])), int(round(K[1] * p[1] / p[2] + K[3]))
         # some pixel near the centre (the centre itself may be on the shoe the sphere sits in) shows it
         hsv = cv2.cvtColor(rendered["colour"][t, v - 3 : v + 4, u - 3 : u + 4], cv2.COLOR_RGB2HSV)
-        want = L.DEFAULT_COLOURS[3 * f + k].hue
+        want = L.markers.DEFAULT_COLOURS[3 * f + k].hue
         off = np.abs((hsv[..., 0].astype(float) - want + 90) % 180 - 90)
         assert (off[hsv[..., 1] > 120] < 6).any(), (t, f, k, want)
         seen += 1

@@ -192,7 +192,8 @@ def test_quick_demo_writes_the_report(tmp_path, capsys):
 
 
 def test_mount_option_is_checked():
-    from llt_jax import DEFAULT_MOUNT, Mount, mount_transform
+    from llt_jax import DEFAULT_MOUNT, Mount
+    from llt_jax.camera import mount_transform
     from training.app.track import set_mount
 
     np.testing.assert_allclose(

@@ -136,7 +136,7 @@ def test_starts_with_no_feet_and_loses_them_for_seconds(session, tracker):
     for f in range(2):
         i = 300 + int(np.flatnonzero(kind[300:, f] > 0)[0])
         fit = L.fit_feet(markers[i], visible[i], session["template"], session["floor_normal_camera"][i])
-        T_camera_foot = L.make_transform(fit.R_camera_foot[f], fit.t_camera_foot[f])
+        T_camera_foot = kin.geometry.make_transform(fit.R_camera_foot[f], fit.t_camera_foot[f])
         np.testing.assert_allclose(
             out.Ts_waist_foot[i, f],
             np.asarray(session["T_waist_camera"]) @ np.asarray(T_camera_foot),
@@ -170,7 +170,9 @@ def test_integration_uses_real_time_steps(session):
     batch = L.track_batch(tracker, m, v, n, times)
     yaw = 0.5 * times  # omega * t
     np.testing.assert_allclose(
-        np.asarray(L.yaw_of(stream.T_world_waist[:, :3, :3])), L.wrap_angle(yaw), atol=1e-4
+        np.asarray(kin.geometry.yaw_of(stream.T_world_waist[:, :3, :3])),
+        kin.geometry.wrap_angle(yaw),
+        atol=1e-4,
     )
     # the path: p(t) = integral of R(yaw) (1, 0), stepping with the heading at the start of each step
     steps = np.diff(times)[:, None] * np.stack([np.cos(yaw[:-1]), np.sin(yaw[:-1])], -1)
@@ -208,7 +210,7 @@ def test_planted_feet_stay_put_while_the_trunk_estimate_drifts(session):
     )
     assert np.all(slid > 0.7 * drift), (slid, drift)  # the drift, and the standing body's own sway
     # the unlocked tracker's IK targets are the fitted feet themselves
-    T_fit = L.make_transform(
+    T_fit = kin.geometry.make_transform(
         *(lambda f: (f.R_camera_foot, f.t_camera_foot))(
             L.fit_feet(args[0][-1], args[1][-1], session["template"], args[2][-1])
         )

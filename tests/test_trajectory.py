@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import llt_jax as L
+from kinematics import geometry as geo
 
 
 def _walk(T: int, seed: int) -> np.ndarray:
@@ -14,7 +15,7 @@ def _walk(T: int, seed: int) -> np.ndarray:
     yaw[5] += 3.5  # a jump across the +-pi seam must not break the labels
     p = np.cumsum(rng.normal(0.0, 0.04, (T, 2)), axis=0)
     T_world_waist = np.zeros((T, 4, 4))
-    T_world_waist[:, :3, :3] = np.asarray(L.rot_z(yaw))
+    T_world_waist[:, :3, :3] = np.asarray(geo.rot_z(yaw))
     T_world_waist[:, :2, 3] = p
     T_world_waist[:, 2, 3] = 0.95
     T_world_waist[:, 3, 3] = 1.0
@@ -33,7 +34,7 @@ def test_integrating_labels_gives_the_trajectory_back(batch):
     positions, yaw = L.integrate_labels(labels[..., :-1, :], 1.0 / 25.0, p0=p0, yaw0=yaw0)
     np.testing.assert_allclose(positions, poses[..., :2, 3], atol=1e-5)
     true_yaw = np.arctan2(poses[..., 1, 0], poses[..., 0, 0])
-    np.testing.assert_allclose(np.asarray(L.wrap_angle(yaw - true_yaw)), 0.0, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(geo.wrap_angle(yaw - true_yaw)), 0.0, atol=1e-5)
 
 
 def test_per_frame_time_steps_for_dropped_frames():
@@ -52,7 +53,7 @@ def test_straight_walk_labels_are_forward_speed():
     yaw0 = 0.7
     t = np.arange(T) / fps
     poses = np.tile(np.eye(4), (T, 1, 1))
-    poses[:, :3, :3] = np.asarray(L.rot_z(np.full(T, yaw0)))
+    poses[:, :3, :3] = np.asarray(geo.rot_z(np.full(T, yaw0)))
     poses[:, 0, 3] = speed * t * np.cos(yaw0)
     poses[:, 1, 3] = speed * t * np.sin(yaw0)
     labels, _ = L.labels_from_trajectory(poses, 1.0 / fps)
@@ -81,7 +82,7 @@ def test_smoothed_heading_removes_stride_sway():
     t = np.arange(T) / fps
     sway = np.deg2rad(8.0) * np.sin(2 * np.pi * t / 1.1)  # one gait cycle of 1.1 s
     poses = np.tile(np.eye(4), (T, 1, 1))
-    poses[:, :3, :3] = np.asarray(L.rot_z(sway))
+    poses[:, :3, :3] = np.asarray(geo.rot_z(sway))
     poses[:, 0, 3] = 1.0 * t
     raw, _ = L.labels_from_trajectory(poses, 1 / fps)
     smooth, _ = L.labels_from_trajectory(poses, 1 / fps, smoothing_window=int(round(1.1 * fps)))

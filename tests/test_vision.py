@@ -51,7 +51,7 @@ def _layout(dx=0.0):
     return np.stack([left, right]) + np.array([dx, 0.0, 0.0])
 
 
-def _discs(points, colours=L.DEFAULT_COLOURS, hue_shift=0.0, sat=235):
+def _discs(points, colours=L.markers.DEFAULT_COLOURS, hue_shift=0.0, sat=235):
     return [(points[f, k], colours[3 * f + k].hue + hue_shift, sat) for f in range(2) for k in range(3)]
 
 
@@ -80,7 +80,9 @@ def test_floor_patches_desaturated_and_oversized_blobs_are_not_markers():
     pale = np.array([0.0, -0.15, 0.9])  # the right toe's hue, but desaturated
     frame = _frame(_discs(truth)[1:] + [(on_floor, 0.0, 235), (pale, 30.0, 70)])
     colour = frame.colour.copy()
-    colour[380:470, 20:200] = _rgb(L.DEFAULT_COLOURS[4].hue)  # a big patch in the right lateral's colour
+    colour[380:470, 20:200] = _rgb(
+        L.markers.DEFAULT_COLOURS[4].hue
+    )  # a big patch in the right lateral's colour
     frame = dataclasses.replace(frame, colour=colour)
     det, _ = vision.track_frame(frame, vision.DetectorState.initial(), FLAT)
     assert not det.marker_visible[0, 0]  # only the floor patch had its colour
@@ -144,7 +146,7 @@ def test_calibrate_colours_learns_shifted_paint():
     assert det.marker_visible.sum() < 6  # the default thresholds miss hues 12 units off
     colours = vision.calibrate_colours(frames, FLAT)
     assert len(colours) == 6
-    for c, d in zip(colours, L.DEFAULT_COLOURS, strict=True):
+    for c, d in zip(colours, L.markers.DEFAULT_COLOURS, strict=True):
         assert abs((c.hue - d.hue - 12.0 + 90) % 180 - 90) < 2.0
         assert c.s_min < 150
     det, _ = vision.track_frame(

@@ -12,6 +12,7 @@ pyrealsense2 for RealSense files (imported when one is opened).
             ...
 """
 
+from ._bag_writer import write_realsense_bag as write_realsense_bag
 from ._frame import Frame as Frame
 from ._frame import FrameSource as FrameSource
 from ._frame import ImuSamples as ImuSamples

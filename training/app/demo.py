@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from kinematics._atomic import atomic_path, atomic_write
+from kinematics import atomic_path, atomic_write
 from training.app import track as track_mod
 
 

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 import llt_jax as L
-from kinematics._atomic import atomic_write
+from kinematics import atomic_write
 
 FORMAT = "llt-profile"
 VERSION = 1

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from llt_jax._camera import project
+from llt_jax.camera import project
 
 PANEL_H = 480
 AXIS_LENGTH = 0.06  # metres, drawn foot axes

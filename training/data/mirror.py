@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from llt_jax._metrics import TURN_LEFT, TURN_RIGHT
+from llt_jax.metrics import TURN_LEFT, TURN_RIGHT
 
 _M4 = np.diag([1.0, -1.0, 1.0, 1.0])
 _M3 = np.array([1.0, -1.0, 1.0])

@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from llt_jax._camera import CAMERA_FPS
-from llt_jax._markers import shoe_template
+from llt_jax.camera import CAMERA_FPS
+from llt_jax.markers import shoe_template
 from training.data.session import build_session, with_standing_start
 from training.sim.imu import ImuConfig
 from training.sim.observe import ObservationNoise, sample_rig

@@ -10,7 +10,7 @@ markers (which turns a 3D fit into a planar fit, or hides the foot) and hidden w
 frames, so training sees the same fits, and the same failures, as inference.
 
 With `imu=True` (a model with IMU inputs, `LLTConfig.imu`), each session's IMU samples go through the
-tracker's own fusion (`llt_jax._imu.imu_frames`, causal, frame by frame) once, at load: the table gets the
+tracker's own fusion (`llt_jax.imu.imu_frames`, causal, frame by frame) once, at load: the table gets the
 per-frame IMU summary, its validity and gravity's up in the camera frame (which replaces the floor normal
 in the fits where the IMU is valid, as in the tracker); `augment` hides the IMU for bursts of frames and
 whole windows, so that the model also learns to do without it.
@@ -93,13 +93,13 @@ _IMU_BUCKET = 512
 def session_imu(session: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The tracker's IMU fusion over one session: per-frame summary (T, N_IMU), valid (T,) and up in the
     camera frame (T, 3); all invalid for a session without IMU."""
-    from llt_jax import _imu
-
     t = int(np.asarray(session["labels"]).shape[0])
     if "imu_time" not in session:
-        return np.zeros((t, _imu.N_IMU), np.float32), np.zeros(t, bool), np.zeros((t, 3), np.float32)
+        return np.zeros((t, llt_jax.imu.N_IMU), np.float32), np.zeros(t, bool), np.zeros((t, 3), np.float32)
     times = np.asarray(session["timestamps"], np.float64)
-    samples, mask = _imu.pack_session_imu(times, session["imu_time"], session["gyro"], session["accel"])
+    samples, mask = llt_jax.imu.pack_session_imu(
+        times, session["imu_time"], session["gyro"], session["accel"]
+    )
     frame_dt = np.diff(times, prepend=times[0]).astype(np.float32)
     pad = -t % _IMU_BUCKET  # a few compiled lengths for sessions of many lengths; the scan is causal
     samples = np.concatenate([samples, np.zeros((pad, *samples.shape[1:]), np.float32)])
@@ -109,13 +109,13 @@ def session_imu(session: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray,
     R_waist_imu = (np.asarray(session["T_waist_camera"], np.float64)[:3, :3] @ T_ci[:3, :3]).astype(
         np.float32
     )
-    lever = _imu.imu_lever(session["T_waist_camera"], T_ci)
+    lever = llt_jax.imu.imu_lever(session["T_waist_camera"], T_ci)
     out = _imu_frames(samples, mask, frame_dt, R_waist_imu, np.float32(1.0 / float(session["fps"])), lever)
     up_camera = np.asarray(out.up[:t]) @ T_ci[:3, :3].T.astype(np.float32)
     return np.asarray(out.summary[:t]), np.asarray(out.valid[:t]), up_camera.astype(np.float32)
 
 
-_imu_frames = jax.jit(llt_jax._imu.imu_frames)  # compiled on first use, once per session length bucket
+_imu_frames = jax.jit(llt_jax.imu.imu_frames)  # compiled on first use, once per session length bucket
 
 
 def frames_from_sessions(
@@ -287,13 +287,13 @@ def emulate_rate(x: Array, visible: Array, p: int, q: int, phase: Array) -> tupl
     IMU stream, S = 1); phase (B,) int in [0, q): the newest camera frame's index mod q. The camera's
     frames are read from the data at their times (linear between the two data frames around one where
     both saw the foot, else the nearer one), then each slot is made from the two frames around it by the
-    tracker's own rule (`llt_jax._tracker.slot_rule`). The window lags the data by `RATE_LAG` slots
+    tracker's own rule (`llt_jax.slot_rule`). The window lags the data by `RATE_LAG` slots
     (its labels must be shifted alike: `emulate_rates`). Exact where the camera's frames fall on data
     frames (15 fps for a 30 fps model), for the feet: at 25 fps the camera's frames between data frames
     are interpolated, and the IMU stream's per-frame summaries (means over a camera frame's own samples
     in the tracker) are approximated by those of the data's frames. The oldest slots, whose earlier
     frame falls before the data window, read the data's first frame instead."""
-    from llt_jax._tracker import slot_rule
+    from llt_jax import slot_rule
 
     tables = _rate_tables(p, q, x.shape[1])
     t = {k: jnp.asarray(v)[phase] for k, v in tables.items() if k != "target"}  # (B, N) each

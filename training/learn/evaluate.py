@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from kinematics._atomic import atomic_path
-from llt_jax._metrics import (
+from kinematics import atomic_path
+from llt_jax.metrics import (
     CLASSES,
     MIN_ANGULAR_RADPS,
     MIN_SPEED_MPS,
@@ -29,7 +29,7 @@ from llt_jax._metrics import (
     integrate,
     trajectory_metrics,
 )
-from llt_jax._model import LLTConfig
+from llt_jax.model import LLTConfig
 
 BUCKET = 1024
 

@@ -31,8 +31,7 @@ import optax
 from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from kinematics._atomic import atomic_path
-from llt_jax._model import LLTConfig, apply_for, count_params, init_model
+from kinematics import atomic_path
 from llt_jax.checkpoint import (
     CHECKPOINT_FORMAT,
     read_checkpoint_meta,
@@ -40,6 +39,7 @@ from llt_jax.checkpoint import (
     stored_model_config,
     tree_checksum,
 )
+from llt_jax.model import LLTConfig, apply_for, count_params, init_model
 from training.data.windows import (
     AugmentConfig,
     Frames,

@@ -16,7 +16,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from llt_jax._metrics import OTHER, STAND, STRAIGHT, TURN_LEFT, TURN_RIGHT
+from llt_jax.metrics import OTHER, STAND, STRAIGHT, TURN_LEFT, TURN_RIGHT
 
 
 class Commands(NamedTuple):

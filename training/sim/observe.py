@@ -31,8 +31,8 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from kinematics.geometry_np import invert_transform
-from llt_jax._camera import DEFAULT_MOUNT, CameraRig, mount_transform
-from llt_jax._markers import DEFAULT_LAYOUT, MarkerLayout, marker_normals
+from llt_jax.camera import DEFAULT_MOUNT, CameraRig, mount_transform
+from llt_jax.markers import DEFAULT_LAYOUT, MarkerLayout, marker_normals
 
 THIGH_RADIUS_M = 0.08
 SHANK_RADIUS_M = 0.055

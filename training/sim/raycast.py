@@ -16,7 +16,7 @@ import dataclasses
 
 import numpy as np
 
-from llt_jax._camera import project
+from llt_jax.camera import project
 
 
 class Hits:

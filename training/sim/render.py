@@ -36,8 +36,8 @@ from typing import NamedTuple
 import numpy as np
 
 from kinematics.geometry_np import invert_transform, transform_points
-from llt_jax._camera import project, unproject
-from llt_jax._markers import DEFAULT_COLOURS, MarkerColour, shoe_shape
+from llt_jax.camera import project, unproject
+from llt_jax.markers import DEFAULT_COLOURS, MarkerColour, shoe_shape
 from training.sim.depth_noise import depth_camera
 from training.sim.observe import SHANK_RADIUS_M, THIGH_RADIUS_M
 from training.sim.raycast import Hits, Scene, cast_floor, cast_foot, cast_legs, depth_of
@@ -51,7 +51,7 @@ class RenderConfig:
     marker_radius: float = 0.012
     """Sphere radius of each marker, metres."""
     colours: tuple[MarkerColour, ...] = DEFAULT_COLOURS
-    """Marker colours in (foot, marker) order, 6 entries (`llt_jax.DEFAULT_COLOURS`)."""
+    """Marker colours in (foot, marker) order, 6 entries (`llt_jax.markers.DEFAULT_COLOURS`)."""
     exposure_s: float = 0.012
     """Colour exposure time; 0 turns motion blur off."""
     blur_free_px: float = 1.5

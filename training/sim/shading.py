@@ -12,7 +12,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from llt_jax._markers import MarkerColour
+from llt_jax.markers import MarkerColour
 from training.sim.raycast import Hits, Scene
 
 

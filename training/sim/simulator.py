@@ -31,7 +31,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from llt_jax._camera import CAMERA_FPS
+from llt_jax.camera import CAMERA_FPS
 from training.sim.body import leg_joints, pelvis_trajectory
 from training.sim.commands import classify_segments, integrate_path, sample_commands, scripted_commands
 from training.sim.footsteps import feet_trajectories, plan_footsteps

@@ -14,7 +14,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from llt_jax._metrics import STAND
+from llt_jax.metrics import STAND
 
 
 def _runs(mask: np.ndarray) -> np.ndarray:

@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     import pathlib
     import sys
 
-    from kinematics._atomic import atomic_write
+    from kinematics import atomic_write
     from llt_jax import load_model
     from training.data.session import json_safe
     from training.data.windows import load_sessions

@@ -134,7 +134,7 @@ def parse_joint_map(text: str | None) -> dict[str, str] | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from kinematics._atomic import atomic_write
+    from kinematics import atomic_write
     from training.data.bvh.batch import collect_bvh_files, import_files
     from training.data.split import split_of
 

@@ -90,8 +90,7 @@ def _render_bag(args, session, config, imu, n, width, height) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from llt_jax.recording import Frame, split_imu
-    from llt_jax.recording._bag_writer import write_realsense_bag
+    from llt_jax.recording import Frame, split_imu, write_realsense_bag
     from training.sim.render import render_frames
 
     times = np.asarray(session["timestamps"], np.float64)

@@ -102,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from kinematics._atomic import atomic_write
+    from kinematics import atomic_write
     from training.data.session import SEGMENT_NAMES, save_session, session_stats
     from training.data.simulated import iter_sessions
 

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from kinematics import read_bvh
-from llt_jax._camera import CAMERA_FPS
+from llt_jax.camera import CAMERA_FPS
 from training.data.bvh.motion import BvhMotion, motion_from_clip
 from training.sim.imu import ImuConfig
 
@@ -59,7 +59,7 @@ def session_from_bvh(
     Returns the session dict (validated, format 2; `training.data.session.save_session` writes it) and the
     motion.
     """
-    from llt_jax._markers import shoe_template
+    from llt_jax.markers import shoe_template
     from training.data.session import build_session, validate_session
     from training.sim.observe import sample_rig
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from kinematics import BvhClip, bvh_forward_kinematics, bvh_local_poses
 from kinematics.geometry_np import make_transform, rot_z
-from llt_jax._camera import CAMERA_FPS
+from llt_jax.camera import CAMERA_FPS
 from training.data.bvh.joints import END_SITE, find_leg_joints
 from training.data.bvh.resample import resample_local_poses, resample_times
 from training.data.bvh.segments import segment_classes

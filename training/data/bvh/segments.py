@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from llt_jax._metrics import OTHER, STAND, STRAIGHT, TURN_LEFT, TURN_RIGHT
+from llt_jax.metrics import OTHER, STAND, STRAIGHT, TURN_LEFT, TURN_RIGHT
 
 
 def _box(x: np.ndarray, window: int) -> np.ndarray:
