@@ -39,9 +39,10 @@ class Mount(NamedTuple):
         return f"{self.pitch_down_deg:g},{self.forward_m:g},{self.roll_deg:g}"
 
     @staticmethod
-    def parse(text: str, what: str = "--mount") -> Mount:
+    def parse(text: str, what: str = "mount") -> Mount:
         """`PITCH_DEG,FORWARD_M[,ROLL_DEG]` (roll defaults to `PORTRAIT_ROLL_DEG`), checked: pitch 0-90
-        degrees, forward within 0.5 m, roll within 180 degrees. Errors name `what`."""
+        degrees, forward within 0.5 m, roll within 180 degrees. Errors name `what` (the command line passes
+        its flag, `--mount`)."""
         try:
             values = [float(v) for v in text.split(",")]
             if len(values) not in (2, 3):
@@ -141,13 +142,14 @@ class CameraRig:
     """A pinhole depth camera rigid on the waist.
 
     Fields: `intrinsics` (4,) fx, fy, cx, cy in pixels; `image_size` (2,) int width, height;
-    `depth_range` (2,) metres, valid depth; `T_waist_camera` (4, 4) the mount.
+    `depth_range` (2,) metres, valid depth; `T_waist_camera` (4, 4) the mount, or None where it is not
+    known yet (a live camera before its calibration; only the preview takes such a rig).
     """
 
     intrinsics: np.ndarray
     image_size: np.ndarray
     depth_range: np.ndarray
-    T_waist_camera: np.ndarray
+    T_waist_camera: np.ndarray | None
 
     @staticmethod
     def from_fov(

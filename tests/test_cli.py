@@ -83,5 +83,5 @@ def test_rates_below_half_the_datas_cannot_be_emulated():
     from training.data.windows import rate_patterns
 
     assert rate_patterns([15.0, 20.0, 25.0, 60.0], 30.0) == ((2, 1), (3, 2), (6, 5))
-    with pytest.raises(ValueError, match="--rates: 10 fps cannot be emulated from 30 fps data"):
+    with pytest.raises(ValueError, match="rates: 10 fps cannot be emulated from 30 fps data"):
         rate_patterns([10.0], 30.0)

@@ -123,7 +123,7 @@ def test_shipped_model_loads_and_runs():
     # inputs), fine-tuned with the camera's frame interval as an input (its REPRODUCE.md)
     import dataclasses
 
-    from training.learn.train import MODEL_PRESETS
+    from training.learn.config import MODEL_PRESETS
 
     assert MODEL_PRESETS["default"] == LLTConfig(odometry=True)
     assert config == dataclasses.replace(MODEL_PRESETS["default"], rate_input=True)

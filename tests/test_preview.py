@@ -23,7 +23,7 @@ from viser import transforms as vtf
 import kinematics as kin
 import llt_jax as L
 from training.app import video as V
-from training.app.preview import Preview, PreviewCamera
+from training.app.preview import Preview, preview_camera
 from training.data.session import session_skeleton
 from training.data.simulated import simulate_session
 
@@ -47,7 +47,9 @@ def skeleton(session):
 
 @pytest.fixture(scope="module")
 def camera(session):
-    return PreviewCamera(session["intrinsics"], session["image_size"], session["T_waist_camera"])
+    return L.CameraRig(
+        session["intrinsics"], session["image_size"], session["depth_range"], session["T_waist_camera"]
+    )
 
 
 def _frames(session, skeleton) -> list[L.TrackerFrame]:
@@ -253,7 +255,9 @@ def test_a_live_run_calibrates_first(session, skeleton, camera, frames):
     until then the page shows the calibration's status and the camera view as it comes (not turned)."""
     w, h = (int(v) for v in camera.image_size)
     # image_hz: each update here gets its image (the throttle is tested below)
-    with Preview(camera=PreviewCamera(camera.intrinsics, camera.image_size), port=0, image_hz=1e3) as preview:
+    with Preview(
+        camera=preview_camera(camera.intrinsics, camera.image_size), port=0, image_hz=1e3
+    ) as preview:
         preview.update(
             colour=np.full((h, w, 3), 90, np.uint8),
             markers=session["markers"][0],

@@ -24,7 +24,8 @@ from test_train_data import synthetic_session
 
 from llt_jax import LLTConfig, load_model
 from training.data.windows import AugmentConfig, frames_from_sessions
-from training.learn.train import TrainConfig, train
+from training.learn.config import TrainConfig
+from training.learn.train import train
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 TINY = LLTConfig(window=10, d_foot=8, foot_layers=1, fusion_layers=1, heads=2, mlp_hidden=8)
@@ -303,15 +304,16 @@ def test_runs_from_before_frame_differences_resume_with_them_off(tmp_path):
     import dataclasses
 
     from llt_jax import LLTConfig
-    from training.learn.train import TrainConfig, _check_same_config
+    from training.learn.config import TrainConfig
+    from training.learn.resume import check_same_config
 
     config = TrainConfig()
     old = json.loads(LLTConfig(frame_differences=False).to_json())
     del old["frame_differences"]
     meta = {"model_config": old, "train_config": json.loads(json.dumps(config.as_dict()))}
-    _check_same_config(tmp_path, meta, LLTConfig(frame_differences=False), config)
+    check_same_config(tmp_path, meta, LLTConfig(frame_differences=False), config)
     with pytest.raises(ValueError, match="frame_differences: checkpoint False vs now True"):
-        _check_same_config(tmp_path, meta, dataclasses.replace(LLTConfig(), frame_differences=True), config)
+        check_same_config(tmp_path, meta, dataclasses.replace(LLTConfig(), frame_differences=True), config)
 
 
 def test_runs_from_before_camera_rates_resume_as_they_were(tmp_path):
@@ -322,7 +324,8 @@ def test_runs_from_before_camera_rates_resume_as_they_were(tmp_path):
 
     from llt_jax import LLTConfig
     from training.data.windows import AugmentConfig
-    from training.learn.train import TrainConfig, _check_same_config, stored_train_config
+    from training.learn.config import TrainConfig
+    from training.learn.resume import check_same_config, stored_train_config
 
     config = TrainConfig()
     old_model = json.loads(LLTConfig(odometry=True).to_json())
@@ -330,20 +333,20 @@ def test_runs_from_before_camera_rates_resume_as_they_were(tmp_path):
     old_train = json.loads(json.dumps(config.as_dict()))
     del old_train["augment"]["rates"], old_train["augment"]["rate_fraction"]
     meta = {"model_config": old_model, "train_config": old_train}
-    _check_same_config(tmp_path, meta, LLTConfig(odometry=True), config)
+    check_same_config(tmp_path, meta, LLTConfig(odometry=True), config)
     assert TrainConfig(**stored_train_config(old_train)) == config
     with pytest.raises(ValueError, match="rate_input: checkpoint False vs now True"):
-        _check_same_config(tmp_path, meta, LLTConfig(odometry=True, rate_input=True), config)
+        check_same_config(tmp_path, meta, LLTConfig(odometry=True, rate_input=True), config)
     with pytest.raises(ValueError, match="augment"):
         rates = dataclasses.replace(config, augment=AugmentConfig(rates=(15.0,)))
-        _check_same_config(tmp_path, meta, LLTConfig(odometry=True), rates)
+        check_same_config(tmp_path, meta, LLTConfig(odometry=True), rates)
 
 
 def test_damaged_latest_checkpoint_falls_back_to_the_step_before(frames, tmp_path):
     full = train(frames[0], None, tmp_path / "full", TINY, CONFIG, progress=False)
     said = []
     train(frames[0], None, tmp_path / "ck", TINY, CONFIG, max_steps=6, progress=False, say=said.append)
-    assert "stops at the first of: 8 steps = 2 epochs x 4 steps of 8 windows; --max-steps 6" in said[0]
+    assert "stops at the first of: 8 steps = 2 epochs x 4 steps of 8 windows; max_steps 6" in said[0]
     steps = sorted(int(p.name) for p in (tmp_path / "ck").iterdir() if p.name.isdigit())
     assert steps == [4, 6]
     for blob in (tmp_path / "ck" / "6" / "params").rglob("*"):
@@ -407,7 +410,7 @@ def test_resume_takes_the_settings_from_the_checkpoint(session_dir, tmp_path, ca
 
 def test_quick_preset_trains_the_small_model_with_a_time_budget(session_dir, tmp_path, capsys):
     from training.app.cli import main
-    from training.learn.train import MODEL_PRESETS
+    from training.learn.config import MODEL_PRESETS
 
     out = tmp_path / "quick"
     assert (

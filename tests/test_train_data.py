@@ -296,7 +296,7 @@ def test_emulate_rates_lags_the_labels_of_the_emulated_windows_only():
 def test_fine_tuning_weights_add_a_new_input_at_zero():
     """`merge_init`: the given model's weights, and zeros for a new input's embedding, so that the new
     model (with `rate_input`) starts with the given model's output at every frame interval."""
-    from training.learn.train import merge_init
+    from training.learn.resume import merge_init
 
     small = dict(d_foot=16, heads=2, mlp_hidden=16)
     apply_old, old = llt_jax.init_model(llt_jax.LLTConfig(**small), jax.random.key(0))

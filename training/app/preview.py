@@ -22,6 +22,10 @@ updates the existing scene and GUI handles (no node is added after the start, so
 late-joining browsers stays the size of one frame). Frames that arrive while a drawing is under way
 replace each other: the page shows the newest.
 
+The camera is the camera model's rig (`llt_jax.CameraRig`; `preview_camera` makes one from intrinsics, an
+image size and a mount that may not be known yet). The page itself (scene graph, GUI, the camera view |
+dashboard image, the panels' text) is built by `training.app.preview_page`.
+
 Units: metres, seconds; the world is the tracker's (z up, x = the initial heading); markers and camera
 poses are in the camera frame (OpenCV axes) as `llt_jax` gives them.
 """
@@ -36,12 +40,12 @@ import sys
 import threading
 import time
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING, Any
 
-import cv2
 import numpy as np
 
 import kinematics as kin
+from training.app import preview_page as page
 
 if TYPE_CHECKING:
     import viser
@@ -52,63 +56,30 @@ DEFAULT_PORT = 8080
 STATUS_KEYS = ("calibration", "latency_ms", "fps", "feet_seen")
 """The keys `Preview.update`'s `status` may hold (all optional)."""
 
-_FIT_COLOURS = {2: (40, 180, 60), 1: (240, 170, 20), 0: (220, 40, 40)}  # RGB: 3D fit, planar fit, not seen
 _MARKER_COLOURS = ((255, 140, 0), (0, 160, 255))  # RGB: left, right (as in track.mp4)
-_SHOE_WIDTH, _SHOE_HEIGHT = 0.09, 0.04  # metres, the drawn shoe boxes
-_PANEL_WIDTH = 560  # CSS pixels: the camera view | dashboard image is 720 x 480 for a portrait mount
 _FOLLOW_TAU_S = 0.7  # time constant of the followed heading
 _TRAIL_HZ = 5.0  # the trail is the largest array sent; its newest 5 cm do not need 30 updates a second
 
 
-class PreviewCamera(NamedTuple):
-    """The waist camera, to draw its image, project the fitted feet into it and place it in the scene."""
+def preview_camera(
+    intrinsics: np.ndarray, image_size: Sequence[int], T_waist_camera: np.ndarray | None = None
+) -> L.CameraRig:
+    """The waist camera as the preview takes it, an `llt_jax.CameraRig`, from what a recording or a session
+    knows: intrinsics (4,), image size (width, height) and the mount, None until a calibration gives it.
+    The preview does not read the depth range; the rig gets the default camera's."""
+    from llt_jax import CameraRig
 
-    intrinsics: np.ndarray
-    """Shape: (4,). fx, fy, cx, cy in pixels."""
-    image_size: Sequence[int]
-    """(width, height) in pixels."""
-    T_waist_camera: np.ndarray | None = None
-    """Shape: (4, 4). The mount (waist from camera); None until a calibration gives it (the camera view is
-    then not turned, and neither the camera nor the markers are placed in the 3D view)."""
-
-
-@dataclasses.dataclass(frozen=True)
-class PreviewHandles:
-    """The viser handles the preview updates (read them to see what the page shows)."""
-
-    world: Any
-    """FrameHandle `/world`: the tracker's world; following, turned and moved so that the avatar stands at
-    the origin facing +x."""
-    avatar: Any
-    """LineSegmentsHandle: the stick figure's segments, points (S, 2, 3) in the world."""
-    joints: Any
-    """PointCloudHandle: the stick figure's points (P, 3)."""
-    foot_frames: tuple[Any, Any]
-    """FrameHandles: the feet's IK targets (left, right), posed in the world, with their axes."""
-    feet: tuple[Any, Any]
-    """BoxHandles: a shoe on each IK target (heel to toe long), coloured by how the foot was found."""
-    markers: Any
-    """PointCloudHandle: the detected markers in the world (hidden when none is seen)."""
-    trail: Any
-    """LineSegmentsHandle: the waist's path on the floor."""
-    frustum: Any
-    """CameraFrustumHandle: the waist camera (hidden without a `PreviewCamera`)."""
-    image: Any
-    """GuiImageHandle: camera view | dashboard."""
-    dashboard: Any
-    """GuiMarkdownHandle: speeds, turn and time."""
-    status: Any
-    """GuiMarkdownHandle: calibration, latency, frame rate, feet seen."""
-    follow: Any
-    """GuiCheckboxHandle: keep the avatar in the middle of the view."""
+    return CameraRig(
+        np.asarray(intrinsics, np.float64),
+        np.asarray(image_size, np.int64),
+        CameraRig.default().depth_range,
+        None if T_waist_camera is None else np.asarray(T_waist_camera, np.float64),
+    )
 
 
-class _Picture(NamedTuple):
-    """One frame's camera view | dashboard: the colour image with that frame's markers and feet."""
-
-    colour: np.ndarray | None  # (H, W, 3) uint8 RGB
-    markers: tuple[np.ndarray, np.ndarray] | None
-    frame: dict[str, np.ndarray] | None
+# TODO: issue 24 moves: training/app/commands/track.py and commands/live.py still build the preview's camera
+# by this name; they pass a rig (or call `preview_camera`) when they move to the live runtime.
+PreviewCamera = preview_camera
 
 
 @dataclasses.dataclass
@@ -119,15 +90,9 @@ class _Work:
     frame: dict[str, np.ndarray] | None = None
     status: dict[str, Any] = dataclasses.field(default_factory=dict)
     markers: tuple[np.ndarray, np.ndarray] | None = None  # (2, 3, 3) camera frame, (2, 3) bool
-    picture: _Picture | None = None  # the camera view | dashboard image is due
+    picture: page.Picture | None = None  # the camera view | dashboard image is due
     trail: np.ndarray | None = None  # (N, 3) world
     trail_only: bool = False  # flush(): the newest trail after the last frame was drawn
-
-
-def _wxyz(R: np.ndarray) -> np.ndarray:
-    from viser import transforms as vtf
-
-    return vtf.SO3.from_matrix(np.asarray(R, np.float64)).wxyz
 
 
 def _check_port(host: str, port: int) -> None:
@@ -167,8 +132,10 @@ class Preview:
       skeleton: the leg chain the tracker solves (`training.data.session.session_skeleton(session)`,
         `tracker.skeleton`); None: the template body until one is assigned to `preview.skeleton` (a live
         run knows it after the calibration).
-      camera: the waist camera; None until it is known (assign `preview.camera` later). Without it the
-        page shows the avatar and the dashboard but no camera view.
+      camera: the waist camera, an `llt_jax.CameraRig` (its intrinsics, image size and mount; the mount
+        None until a calibration gives it: the camera view is then not turned, and neither the camera nor
+        the markers are placed in the 3D view); None until it is known (assign `preview.camera` later).
+        Without it the page shows the avatar and the dashboard but no camera view.
       host, port: where to listen; 127.0.0.1 keeps the camera's images on this machine, 0.0.0.0 serves the
         network. Port 0 takes any free port.
       image_hz: at most this many camera/dashboard images a second (JPEG).
@@ -179,7 +146,7 @@ class Preview:
     def __init__(
         self,
         skeleton: kin.Skeleton | None = None,
-        camera: PreviewCamera | None = None,
+        camera: L.CameraRig | None = None,
         *,
         host: str = "127.0.0.1",
         port: int = DEFAULT_PORT,
@@ -221,7 +188,7 @@ class Preview:
         self._view_yaw: float | None = None
         self._view_time = 0.0
         try:
-            self.handles = self._build()
+            self.handles = page.build_page(server, [page.shoe_box(self.skeleton, e) for e in range(2)])
         except BaseException:
             with _quiet():
                 server.stop()
@@ -256,89 +223,6 @@ class Preview:
         return f"http://{host}:{self.port}"
 
     # ---- the scene and the GUI, built once -------------------------------------------------------------
-
-    def _build(self) -> PreviewHandles:
-        server = self.server
-        server.gui.configure_theme(show_share_button=False, control_width="medium")
-        server.initial_camera.position = (-1.8, 1.4, 1.35)
-        server.initial_camera.look_at = (0.3, 0.0, 0.5)
-        scene = server.scene
-        world = scene.add_frame("/world", show_axes=False)
-        scene.add_grid(
-            "/world/floor",
-            width=40.0,
-            height=40.0,
-            plane="xy",
-            cell_size=0.5,
-            section_size=1.0,
-            infinite_grid=True,
-            fade_distance=25.0,
-        )
-        avatar = scene.add_line_segments("/world/avatar", np.zeros((1, 2, 3)), (30, 30, 30), thickness=0.025)
-        joints = scene.add_point_cloud(
-            "/world/avatar_joints",
-            np.zeros((1, 3)),
-            (200, 30, 30),
-            point_size=0.025,
-            point_shape="circle",
-            precision="float32",
-        )
-        foot_frames = tuple(
-            scene.add_frame(f"/world/foot_{side}", axes_length=0.08, axes_radius=0.005, visible=False)
-            for side in ("left", "right")
-        )
-        feet = tuple(
-            scene.add_box(f"/world/foot_{side}/shoe", _FIT_COLOURS[0], **self._shoe(e))
-            for e, side in enumerate(("left", "right"))
-        )
-        markers = scene.add_point_cloud(
-            "/world/markers",
-            np.zeros((6, 3)),
-            np.zeros((6, 3), np.uint8),
-            point_size=0.022,
-            point_shape="circle",
-            precision="float32",
-            visible=False,
-        )
-        trail = scene.add_line_segments(
-            "/world/trail", np.zeros((1, 2, 3)), (255, 140, 0), thickness=0.02, visible=False
-        )
-        frustum = scene.add_camera_frustum(
-            "/world/camera", fov=1.0, aspect=4 / 3, scale=0.12, color=(90, 90, 90), visible=False
-        )
-
-        gui = server.gui
-        # one column on the left: the figures above, camera view | dashboard below; the 3D view beside it
-        gui.main_panel.dock_left()
-        gui.main_panel.set_width(_PANEL_WIDTH)
-        panel = gui.add_panel()
-        with panel.add_tab("camera view | dashboard"):
-            image = gui.add_image(np.full((240, 480, 3), 40, np.uint8), jpeg_quality=80)
-        panel.dock_below(gui.main_panel)
-        gui.add_markdown("**Dashboard**")
-        dashboard = gui.add_markdown(self._dashboard_text(None))
-        gui.add_markdown("**Status**")
-        status = gui.add_markdown(self._status_text({}))
-        follow = gui.add_checkbox("follow the avatar", initial_value=True)
-        gui.add_markdown(
-            "Feet: <span style='color:#28b43c'>■</span> 3D fit · <span style='color:#f0aa14'>■</span> "
-            "planar fit · <span style='color:#dc2828'>■</span> not seen (extrapolated). "
-            "Orange line: the waist's path."
-        )
-        return PreviewHandles(
-            world=world,
-            avatar=avatar,
-            joints=joints,
-            foot_frames=foot_frames,
-            feet=feet,
-            markers=markers,
-            trail=trail,
-            frustum=frustum,
-            image=image,
-            dashboard=dashboard,
-            status=status,
-            follow=follow,
-        )
 
     # ---- the caller's side: cheap ----------------------------------------------------------------------
 
@@ -392,7 +276,7 @@ class Preview:
             colour = (
                 None if colour is None else np.array(colour, np.uint8)
             )  # a copy: camera buffers are reused
-            work.picture = _Picture(colour, work.markers, fields)
+            work.picture = page.Picture(colour, work.markers, fields)
             self._last_image = now
         if self._trail_changed and now - self._last_trail >= 1.0 / _TRAIL_HZ:
             self._take_trail(work, now)
@@ -522,7 +406,7 @@ class Preview:
                 self._skeleton_changed = False
                 self._segments = None
                 for side, box in enumerate(h.feet):
-                    for key, value in self._shoe(side).items():
+                    for key, value in page.shoe_box(self.skeleton, side).items():
                         setattr(box, key, value)
             if f is not None:
                 self._T_world_waist = np.asarray(f["T_world_waist"], np.float64)
@@ -532,7 +416,7 @@ class Preview:
                 self._draw_avatar(q, T_world_waist)
             if f is not None:
                 self._draw_feet(f, T_world_waist)
-                h.dashboard.content = self._dashboard_text(f)
+                h.dashboard.content = page.dashboard_text(f)
             self._place_world(T_world_waist)
             camera = self.camera
             if camera is not None and camera.T_waist_camera is not None:
@@ -543,11 +427,11 @@ class Preview:
                 h.frustum.fov = float(2 * np.arctan2(hgt / 2, fy))
                 h.frustum.aspect = w / hgt
                 h.frustum.position = T_world_camera[:3, 3]
-                h.frustum.wxyz = _wxyz(T_world_camera[:3, :3])
+                h.frustum.wxyz = page.wxyz(T_world_camera[:3, :3])
                 h.frustum.visible = True
-            h.status.content = self._status_text(work.status)
+            h.status.content = page.status_text(work.status)
         if work.picture is not None:
-            h.image.image = self._image(work.picture)
+            h.image.image = page.panel_image(work.picture, self.camera)
             self.images_drawn += 1
         self.frames_drawn += 1
 
@@ -580,29 +464,15 @@ class Preview:
         self.handles.avatar.points = points[0][self._segments]
         self.handles.joints.points = points[0]
 
-    def _shoe(self, side: int) -> dict[str, Any]:
-        """A shoe-sized box in the foot's frame: heel to toe long, standing on the sole's line."""
-        heel, toe = np.asarray(self.skeleton.points_foot, np.float64)[side]
-        length = float(np.linalg.norm(toe - heel))
-        x = (toe - heel) / length
-        y = np.cross([0.0, 0.0, 1.0], x)
-        y /= np.linalg.norm(y)
-        z = np.cross(x, y)
-        return dict(
-            dimensions=(length, _SHOE_WIDTH, _SHOE_HEIGHT),
-            position=(heel + toe) / 2 + z * _SHOE_HEIGHT / 2,
-            wxyz=_wxyz(np.stack([x, y, z], 1)),
-        )
-
     def _draw_feet(self, f: Mapping[str, np.ndarray], T_world_waist: np.ndarray) -> None:
         h = self.handles
         Ts = T_world_waist @ np.asarray(f["Ts_waist_foot"], np.float64)  # (2, 4, 4) IK targets
         kinds = np.asarray(f["fit_kind"]).reshape(2)
         for side in range(2):
             h.foot_frames[side].position = Ts[side, :3, 3]
-            h.foot_frames[side].wxyz = _wxyz(Ts[side, :3, :3])
+            h.foot_frames[side].wxyz = page.wxyz(Ts[side, :3, :3])
             h.foot_frames[side].visible = True
-            h.feet[side].color = _FIT_COLOURS.get(int(kinds[side]), _FIT_COLOURS[0])
+            h.feet[side].color = page.FIT_COLOURS.get(int(kinds[side]), page.FIT_COLOURS[0])
 
     def _draw_markers(
         self, markers: tuple[np.ndarray, np.ndarray] | None, T_world_camera: np.ndarray
@@ -617,82 +487,3 @@ class Preview:
         h.markers.points = p_world[visible]
         h.markers.colors = colours[visible]
         h.markers.visible = True
-
-    def _image(self, picture: _Picture) -> np.ndarray:
-        """camera view | dashboard (RGB, `video.PANEL_H` high), as in track.mp4."""
-        from training.app import video as V
-
-        f = picture.frame
-        labels = np.zeros(3) if f is None else np.asarray(f["labels"], np.float64)
-        omega = 0.0 if f is None else float(f["angular_speed"])
-        t = 0.0 if f is None else float(f["time"])
-        seen = (
-            (False, False) if f is None else tuple(bool(k > 0) for k in np.asarray(f["fit_kind"]).reshape(2))
-        )
-        dash = V.dashboard_panel(labels, omega, t, None, seen)
-        # its title names the truth's grey arrows, which the preview does not draw
-        cv2.rectangle(dash, (0, 0), (dash.shape[1], 34), (20, 20, 20), -1)
-        cv2.putText(
-            dash, "dashboard", (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (235, 235, 235), 1, cv2.LINE_AA
-        )
-        camera = self.camera
-        if camera is None:
-            return dash
-        if picture.markers is None:
-            markers, visible = np.zeros((2, 3, 3)), np.zeros((2, 3), bool)
-        else:
-            markers, visible = picture.markers
-        T_waist_camera = (
-            None if camera.T_waist_camera is None else np.asarray(camera.T_waist_camera, np.float64)
-        )
-        if f is None or T_waist_camera is None:
-            T_camera_foot, fit_kind = np.broadcast_to(np.eye(4), (2, 4, 4)), np.zeros(2, int)
-        else:
-            seen = f.get("Ts_waist_seen", f["Ts_waist_foot"])  # as fitted, before a planted foot is held
-            T_camera_foot = np.linalg.inv(T_waist_camera) @ np.asarray(seen, np.float64)
-            fit_kind = np.asarray(f["fit_kind"]).reshape(2)
-        cam = V.camera_panel(
-            picture.colour,
-            np.asarray(camera.intrinsics, np.float64),
-            camera.image_size,
-            markers,
-            visible,
-            T_camera_foot,
-            fit_kind,
-            T_waist_camera,
-        )
-        return V.compose(cam, dash)
-
-    # ---- text ------------------------------------------------------------------------------------------
-
-    @staticmethod
-    def _dashboard_text(f: Mapping[str, np.ndarray] | None) -> str:
-        if f is None:
-            return "waiting for the tracker's first frame"
-        v_fwd, v_left = (float(v) for v in np.asarray(f["labels"])[:2])
-        turn = float(np.degrees(float(f["angular_speed"])))
-        return (
-            "| | |\n|:--|--:|\n"
-            f"| forward | {v_fwd:+.2f} m/s |\n"
-            f"| left | {v_left:+.2f} m/s |\n"
-            f"| turn | {turn:+.1f} °/s |\n"
-            f"| time | {float(f['time']):.2f} s |"
-        )
-
-    @staticmethod
-    def _status_text(status: Mapping[str, Any]) -> str:
-        calibration = str(status.get("calibration") or "").replace("|", "\\|")  # a table cell
-        latency = status.get("latency_ms")
-        fps = status.get("fps")
-        seen = status.get("feet_seen")
-        rows = [
-            f"| calibration | {calibration if calibration else '—'} |",
-            f"| latency | {'—' if latency is None else f'{float(latency):.1f} ms'} |",
-            f"| frame rate | {'—' if fps is None else f'{float(fps):.1f} fps'} |",
-        ]
-        if seen is None:
-            rows.append("| feet seen | — |")
-        else:
-            left, right = (float(v) for v in np.asarray(seen, np.float64).reshape(2))
-            rows.append(f"| feet seen | L {100 * left:.0f} % · R {100 * right:.0f} % |")
-        return "| | |\n|:--|--:|\n" + "\n".join(rows)

@@ -118,9 +118,9 @@ def load_profile(path: str | os.PathLike) -> Profile:
     if np.abs(template).max() > 0.5:
         raise _fail(path, "'template' has a marker over 0.5 m from its foot (it is in metres)")
     try:
-        L.Mount.parse(str(data["mount"]))
+        L.Mount.parse(str(data["mount"]), what="'mount'")
     except ValueError as err:
-        raise _fail(path, f"'mount': {err}") from None
+        raise _fail(path, str(err)) from None
     subject = data["subject"]
     if not isinstance(subject, dict):
         raise _fail(path, "'subject' must be an object of leg lengths in metres")

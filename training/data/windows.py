@@ -230,16 +230,19 @@ RATE_LAG = 1
 model frame after the window's last slot, so that frame is read from the data's last frame."""
 
 
-def rate_patterns(rates: Sequence[float], data_fps: float) -> tuple[tuple[int, int], ...]:
+def rate_patterns(
+    rates: Sequence[float], data_fps: float, what: str = "rates"
+) -> tuple[tuple[int, int], ...]:
     """The `llt_jax.resampling` (p, q) of each camera rate for a model at `data_fps`, for the rates the
     tracker upsamples (p > q); a rate at or above the data's (every k-th frame, or frame for slot) needs
-    no emulation and is left out. Raises for a rate below half the data's (p > q + 1)."""
+    no emulation and is left out. Raises for a rate below half the data's (p > q + 1); the error names
+    `what`."""
     out = []
     for r in rates:
         p, q = llt_jax.resampling(r, data_fps)
         if p > q + 1:  # the camera-rate target of the newest frame would reach past the window's data
             raise ValueError(
-                f"--rates: {r:g} fps cannot be emulated from {data_fps:g} fps data (the lowest is half the "
+                f"{what}: {r:g} fps cannot be emulated from {data_fps:g} fps data (the lowest is half the "
                 "data's rate, at most one emulated slot between two camera frames)"
             )
         if p > q and (p, q) not in out:

@@ -14,14 +14,13 @@ the global batch. Evaluation runs on a host-local copy of the parameters in ever
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import json
 import math
 import os
 import pathlib
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any, NamedTuple
 
 import jax
@@ -31,14 +30,7 @@ import optax
 from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from kinematics import atomic_path
-from llt_jax.checkpoint import (
-    CHECKPOINT_FORMAT,
-    read_checkpoint_meta,
-    restore_items,
-    stored_model_config,
-    tree_checksum,
-)
+from llt_jax.checkpoint import CHECKPOINT_FORMAT, tree_checksum
 from llt_jax.model import LLTConfig, apply_for, count_params, init_model
 from training.data.windows import (
     AugmentConfig,
@@ -51,103 +43,21 @@ from training.data.windows import (
     rate_patterns,
     window_starts,
 )
+from training.learn.config import TrainConfig
 from training.learn.losses import llt_loss
+from training.learn.resume import host, merge_init, restore_intact
 
-
-@dataclasses.dataclass(frozen=True)
-class TrainConfig:
-    """Everything that decides the result of a run (the time budget does not: it only stops it early)."""
-
-    batch_size: int = 64
-    learning_rate: float = 2e-3
-    schedule: str = "cosine"
-    """'cosine' (linear warm-up then cosine decay to 1 % over all steps) or 'constant'."""
-    warmup_steps: int = 200
-    epochs: int = 30
-    stride: int = 5
-    """Frames between the starts of consecutive training windows."""
-    turn_weight: float = 1.0
-    """λ of the paper's eq. 1."""
-    drift_weight: float = 0.0
-    """μ of the drift term (0 = off)."""
-    grad_clip: float = 1.0
-    eval_every: int = 200
-    """Steps between validation passes (and checkpoints)."""
-    patience: int = 0
-    """Early stopping: stop after this many validation passes without improvement (0 = never)."""
-    seed: int = 0
-    augment: AugmentConfig = AugmentConfig()
-    max_steps: int = 0
-    """The schedule's length in steps where fewer than `epochs` take (0 = all epochs); unlike the
-    command's `--max-steps`, which stops a run early, this shortens the learning-rate schedule too."""
-
-    def __post_init__(self):
-        if isinstance(self.augment, dict):
-            object.__setattr__(self, "augment", AugmentConfig(**self.augment))
-        if self.schedule not in ("cosine", "constant"):
-            raise ValueError(f"TrainConfig: schedule must be 'cosine' or 'constant', not {self.schedule!r}")
-        if self.batch_size < 1 or self.epochs < 1 or self.eval_every < 1 or self.max_steps < 0:
-            raise ValueError(
-                f"TrainConfig: batch_size, epochs and eval_every must be positive, max_steps 0 or positive ({self})"
-            )
-
-    def as_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-
-PRESETS = {
-    # Chosen over the paper's settings because it trained this model better (docs/training.md): a smaller
-    # lr with warm-up and cosine decay, and a larger batch.
-    "default": TrainConfig(),
-    # Paper §3.2.3: Adam, lr 1e-2, batch 32, up to 30 epochs with early stopping.
-    "paper": TrainConfig(batch_size=32, learning_rate=1e-2, schedule="constant", warmup_steps=0, patience=5),
-    # A small model in about two minutes on 2 CPU cores (docs/training.md, "--preset quick"): fewer,
-    # sparser windows, a short warm-up and frequent validation.
-    "quick": TrainConfig(
-        batch_size=32,
-        learning_rate=3e-3,
-        warmup_steps=50,
-        epochs=40,
-        stride=10,
-        eval_every=200,
-        max_steps=4000,
-    ),
+PARAMETER_NAMES = {
+    "resume": "resume=True",
+    "out_dir": "out_dir",
+    "max_steps": "max_steps",
+    "minutes": "minutes",
+    "rates": "config.augment.rates",
+    "rate_fraction": "config.augment.rate_fraction",
+    "rate_input": "model_config.rate_input",
 }
-
-MODEL_PRESETS = {
-    # The model a preset trains where it differs from `LLTConfig()`; size flags override it.
-    # The shipped model's (session 5: the odometry inputs won on validation, REPRODUCE.md).
-    "default": LLTConfig(odometry=True),
-    "quick": LLTConfig(
-        d_foot=32, foot_layers=1, fusion_layers=1, heads=4, ffn_factor=2, mlp_hidden=64, odometry=True
-    ),
-}
-
-
-def merge_init(fresh: Any, given: Any) -> tuple[Any, list[str]]:
-    """Fine-tuning weights: `given`'s leaves where `fresh` (a new model's params) has the same path and
-    shape, zeros for the leaves `given` lacks (a new input's embedding: it then adds nothing, so the
-    model starts as the given one). Returns (params, the zeroed paths); raises where a shape differs."""
-    given_leaves = {jax.tree_util.keystr(k): v for k, v in jax.tree_util.tree_leaves_with_path(given)}
-    fresh_paths = {jax.tree_util.keystr(k) for k, _ in jax.tree_util.tree_leaves_with_path(fresh)}
-    unused = sorted(set(given_leaves) - fresh_paths)
-    if unused:
-        raise ValueError(f"the initial weights hold parameters this model has not: {', '.join(unused[:4])}")
-    added: list[str] = []
-
-    def pick(path, x):
-        name = jax.tree_util.keystr(path)
-        if name not in given_leaves:
-            added.append(name)
-            return jnp.zeros(np.shape(x), jnp.float32)
-        if np.shape(given_leaves[name]) != np.shape(x):
-            raise ValueError(
-                f"the initial weights' {name} is {np.shape(given_leaves[name])}, this model's {np.shape(x)} "
-                "(another model size?)"
-            )
-        return jnp.asarray(given_leaves[name], jnp.float32)
-
-    return jax.tree_util.tree_map_with_path(pick, fresh), added
+"""How `train`'s messages name its parameters; a caller with other names for them (the command line's
+flags) passes its own as `names`."""
 
 
 class TrainState(NamedTuple):
@@ -168,100 +78,6 @@ def make_optimizer(config: TrainConfig, total_steps: int) -> optax.GradientTrans
     else:
         lr = config.learning_rate
     return optax.chain(optax.clip_by_global_norm(config.grad_clip), optax.adam(lr))
-
-
-def host(tree: Any) -> Any:
-    """Host (numpy) copy of a pytree of replicated arrays, also when they span several processes."""
-
-    def one(x):
-        if isinstance(x, jax.Array) and not x.is_fully_addressable:
-            x = x.addressable_data(0)
-        return np.asarray(x)
-
-    return jax.tree_util.tree_map(one, tree)
-
-
-_ADDED_TRAIN_OPTIONS = {"max_steps": 0}
-
-
-_ADDED_AUGMENT_OPTIONS = {"rates": [], "rate_fraction": 0.5}
-
-
-def stored_train_config(d: dict[str, Any]) -> dict[str, Any]:
-    """A checkpoint's `train_config` dict with the options it predates filled in as they were then (also
-    inside `augment`)."""
-    out = {**_ADDED_TRAIN_OPTIONS, **d}
-    if isinstance(out.get("augment"), dict):
-        out["augment"] = {**_ADDED_AUGMENT_OPTIONS, **out["augment"]}
-    return out
-
-
-def _check_same_config(directory: pathlib.Path, meta: dict, model_config: LLTConfig, config: TrainConfig):
-    want = {
-        "model_config": json.loads(model_config.to_json()),
-        "train_config": json.loads(json.dumps(config.as_dict())),
-    }
-    for name, value in want.items():
-        have = meta.get(name, {})
-        if name == "model_config":
-            have = stored_model_config(have)
-        else:
-            have = stored_train_config(have)
-        diff = sorted(k for k in set(have) | set(value) if have.get(k) != value.get(k))
-        if diff:
-            details = ", ".join(f"{k}: checkpoint {have.get(k)!r} vs now {value.get(k)!r}" for k in diff)
-            raise ValueError(
-                f"checkpoint {directory} was written with another {name.replace('_', ' ')} ({details})"
-            )
-
-
-def _step_metas(out_dir, steps):
-    """`(step, meta, None)` for each step whose meta reads, `(step, None, problem)` for the others, in the
-    order of `steps`."""
-    for step in steps:
-        try:
-            yield step, read_checkpoint_meta(out_dir, step)[1], None
-        except ValueError as err:
-            yield step, None, str(err)
-
-
-def stored_configs(out_dir: str | os.PathLike) -> tuple[LLTConfig, TrainConfig] | None:
-    """The model and train configs of the newest checkpoint step in `out_dir` whose meta reads (what
-    `llt train --resume` continues with), or None where `out_dir` holds no checkpoint yet."""
-    path = pathlib.Path(out_dir)
-    steps = sorted((int(p.name) for p in path.glob("*") if p.name.isdigit() and p.is_dir()), reverse=True)
-    if not steps:
-        return None
-    problems = []
-    for _, meta, problem in _step_metas(path, steps):
-        if meta is not None:
-            model_config = LLTConfig.from_dict(stored_model_config(meta["model_config"]))
-            return model_config, TrainConfig(**stored_train_config(meta["train_config"]))
-        problems.append(problem)
-    raise ValueError(f"--resume: no readable checkpoint in {out_dir}: " + "; ".join(problems))
-
-
-def _restore_intact(mngr, out_dir, abstract, model_config, config, say):
-    """(step, meta, restored items) of the newest checkpoint step that reads back intact; damaged newer
-    steps are skipped with a line to `say`. A config mismatch is an error, not damage."""
-    steps = sorted(mngr.all_steps(), reverse=True)
-    problems = []
-    for step, meta, problem in _step_metas(out_dir, steps):
-        if meta is None:
-            problems.append(problem)
-        else:
-            _check_same_config(out_dir, meta, model_config, config)
-            try:
-                restored = restore_items(out_dir, step, abstract, meta)
-            except ValueError as err:
-                problems.append(str(err))
-            else:
-                for damaged in steps[: steps.index(step)]:  # the run writes these steps again
-                    mngr.delete(damaged)
-                return step, meta, restored
-        if say is not None and step != steps[-1]:
-            say(f"{problems[-1]}; resuming from the step before instead")
-    raise ValueError(f"no intact checkpoint to resume from in {out_dir}: " + "; ".join(problems))
 
 
 def evaluate_windows(
@@ -388,6 +204,46 @@ def _train_step(
     return TrainState(optax.apply_updates(state.params, updates), opt_state, state.step + 1), terms
 
 
+def _plan(config, names, step, total_steps, steps_per_epoch, max_steps, minutes, init_params) -> str:
+    """The line on where a run starts and what stops it."""
+    if total_steps == steps_per_epoch * config.epochs:
+        schedule = f"{total_steps} steps = {config.epochs} epochs x {steps_per_epoch} steps"
+    else:
+        all_epochs = steps_per_epoch * config.epochs
+        schedule = (
+            f"{total_steps} steps (the config's max_steps; {config.epochs} epochs would be {all_epochs})"
+        )
+    bounds = [f"{schedule} of {config.batch_size} windows"]
+    if max_steps is not None and max_steps < total_steps:
+        bounds.append(f"{names['max_steps']} {max_steps}")
+    if minutes is not None:
+        bounds.append(f"{names['minutes']} {minutes:g}")
+    start = (
+        f"from step {step}"
+        if step
+        else ("from the given weights" if init_params is not None else "from scratch")
+    )
+    return f"training {start}; stops at the first of: {'; '.join(bounds)}"
+
+
+def _rate_lines(augment_config: AugmentConfig, names, data_fps: float, patterns: tuple) -> list[str]:
+    """The lines on the camera rates the windows are emulated at, and those with nothing to emulate."""
+    lines = []
+    unused = [r for r in augment_config.rates if not rate_patterns([r], data_fps)]
+    if unused:
+        lines.append(
+            f"{names['rates']} {' '.join(f'{r:g}' for r in unused)}: nothing to emulate (at or above the "
+            f"data's {data_fps:.3g} fps, the tracker takes every k-th frame)"
+        )
+    if patterns:
+        rates = ", ".join(f"{r:g}" for r in augment_config.rates if rate_patterns([r], data_fps))
+        lines.append(
+            f"{augment_config.rate_fraction:.0%} of the windows as a {rates} fps camera gives them to "
+            f"the tracker (the data: {data_fps:.3g} fps)"
+        )
+    return lines
+
+
 def train(
     train_frames: Frames,
     val_frames: Frames | None,
@@ -403,6 +259,7 @@ def train(
     devices: Any = None,
     say: Callable[[str], None] | None = None,
     init_params: Any = None,
+    names: Mapping[str, str] | None = None,
 ) -> dict[str, Any]:
     """Train (or resume) and keep checkpoints in `out_dir`; returns the last logged record with
     `stopped` (why the run ended: "finished", "max steps", "time budget", "early stopping" or
@@ -415,7 +272,9 @@ def train(
     all of them) are the devices the batch is sharded over. `say` gets one line on what bounds the run
     and one per damaged checkpoint skipped on resume. `init_params` (a params tree of `model_config`'s
     shapes, e.g. `load_model(...)[1]`) starts a new run from those weights instead of a random init
-    (fine-tuning; a resumed run continues from its own checkpoint).
+    (fine-tuning; a resumed run continues from its own checkpoint). `names` maps parameters to what the
+    caller calls them in errors and in `say`'s lines (`PARAMETER_NAMES`, the default; the command line
+    passes its flags).
     """
     import signal
     import threading
@@ -448,6 +307,7 @@ def train(
             say=say,
             interrupted=interrupted,
             init_params=init_params,
+            names={**PARAMETER_NAMES, **(names or {})},
         )
     finally:
         if previous_handler is not None:
@@ -469,7 +329,8 @@ def _train(
     devices: Any,
     say: Callable[[str], None] | None,
     interrupted: Any,
-    init_params: Any = None,
+    init_params: Any,
+    names: Mapping[str, str],
 ) -> dict[str, Any]:
     import orbax.checkpoint as ocp
     from tqdm.auto import tqdm
@@ -495,12 +356,13 @@ def _train(
         window_starts(val_frames, window, window) if val_frames is not None else np.zeros(0, np.int64)
     )
     data_fps = 1.0 / float(np.median(train_frames.dt))  # the model's rate: the data's
-    patterns = rate_patterns(config.augment.rates, data_fps) if config.augment.rate_fraction > 0 else ()
+    rates, fraction = config.augment.rates, config.augment.rate_fraction
+    patterns = rate_patterns(rates, data_fps, what=names["rates"]) if fraction > 0 else ()
     if model_config.rate_input and not patterns:
         raise ValueError(
-            "a model with the frame-interval input (--rate-input) needs windows emulated at a camera rate "
-            f"below the data's {data_fps:.3g} fps (--rates, e.g. 15 25, and --rate-fraction above 0): "
-            "without them that input is never trained"
+            f"a model with the frame-interval input ({names['rate_input']}) needs windows emulated at a camera "
+            f"rate below the data's {data_fps:.3g} fps ({names['rates']}, e.g. 15 25, and "
+            f"{names['rate_fraction']} above 0): without them that input is never trained"
         )
 
     def batch_starts(step: int) -> np.ndarray:
@@ -542,13 +404,14 @@ def _train(
         if not resume:
             mngr.close()
             raise ValueError(
-                f"{out_dir} already holds a checkpoint (step {mngr.latest_step()}); pass --resume or another --out"
+                f"{out_dir} already holds a checkpoint (step {mngr.latest_step()}); pass {names['resume']} "
+                f"or another {names['out_dir']}"
             )
         abstract = jax.tree_util.tree_map(
             lambda x: jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype, sharding=replicated),
             {"params": params, "opt_state": opt_state},
         )
-        step, meta, restored = _restore_intact(mngr, out_dir, abstract, model_config, config, say)
+        step, meta, restored = restore_intact(mngr, out_dir, abstract, model_config, config, say)
         params, opt_state = restored["params"], restored["opt_state"]
         best, bad_evals, record = (
             meta["trainer"]["best"],
@@ -596,33 +459,9 @@ def _train(
     # --- loop ------------------------------------------------------------------------------------------------
     end = total_steps if max_steps is None else min(total_steps, max_steps)
     if say is not None and is_main:
-        if total_steps == steps_per_epoch * config.epochs:
-            schedule = f"{total_steps} steps = {config.epochs} epochs x {steps_per_epoch} steps"
-        else:
-            schedule = f"{total_steps} steps (the config's max_steps; {config.epochs} epochs would be {steps_per_epoch * config.epochs})"
-        bounds = [f"{schedule} of {config.batch_size} windows"]
-        if max_steps is not None and max_steps < total_steps:
-            bounds.append(f"--max-steps {max_steps}")
-        if minutes is not None:
-            bounds.append(f"--minutes {minutes:g}")
-        start = (
-            f"from step {step}"
-            if step
-            else ("from the given weights" if init_params is not None else "from scratch")
-        )
-        say(f"training {start}; stops at the first of: {'; '.join(bounds)}")
-        unused = [r for r in config.augment.rates if not rate_patterns([r], data_fps)]
-        if unused:
-            say(
-                f"--rates {' '.join(f'{r:g}' for r in unused)}: nothing to emulate (at or above the data's "
-                f"{data_fps:.3g} fps, the tracker takes every k-th frame)"
-            )
-        if patterns:
-            rates = ", ".join(f"{r:g}" for r in config.augment.rates if rate_patterns([r], data_fps))
-            say(
-                f"{config.augment.rate_fraction:.0%} of the windows as a {rates} fps camera gives them to "
-                f"the tracker (the data: {data_fps:.3g} fps)"
-            )
+        plan = _plan(config, names, step, total_steps, steps_per_epoch, max_steps, minutes, init_params)
+        for line in [plan, *_rate_lines(config.augment, names, data_fps, patterns)]:
+            say(line)
     bar = tqdm(
         total=total_steps,
         initial=step,
@@ -720,44 +559,3 @@ def _train(
         save(state, step)
     mngr.close()
     return {**record, "stopped": stopped, "total_steps": total_steps}
-
-
-def plot_learning_curves(log_path: str | os.PathLike, png_path: str | os.PathLike) -> None:
-    """Plot the JSON-lines log of `train` (losses and validation speed error over steps), atomically.
-
-    The figure is drawn on its own Agg canvas, outside pyplot, so the caller's backend stays as it is.
-    """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    records = {}
-    for line in pathlib.Path(log_path).read_text().splitlines():
-        if line.strip():
-            r = json.loads(line)
-            records[r["step"]] = r  # a resumed run logs some steps again; keep the last
-    steps = sorted(records)
-    fig = Figure(figsize=(10, 3.5))
-    FigureCanvasAgg(fig)
-    ax1, ax2 = fig.subplots(1, 2)
-    for key in ("train_loss", "val_loss", "train_drift_loss"):
-        ys = [records[s].get(key) for s in steps]
-        if any(y is not None and y > 0 for y in ys):
-            ax1.plot(steps, [np.nan if y is None else y for y in ys], label=key)
-    ax1.set_yscale("log")
-    ax1.set_xlabel("step")
-    ax1.set_title("loss (normalised units)")
-    ax1.legend()
-    for key, label in (
-        ("val_speed_mae_mps", "speed MAE (m/s)"),
-        ("val_angular_mae_radps", "angular MAE (rad/s)"),
-    ):
-        ys = [records[s].get(key, np.nan) for s in steps]
-        ax2.plot(steps, ys, label=label)
-    ax2.axhline(0.0288, color="grey", ls="--", lw=0.8, label="paper speed MAE")
-    ax2.set_xlabel("step")
-    ax2.set_title("validation")
-    ax2.legend()
-    fig.tight_layout()
-    png_path = pathlib.Path(png_path)
-    with atomic_path(png_path) as tmp:
-        fig.savefig(tmp, dpi=100)

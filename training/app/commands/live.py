@@ -130,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
 
     # --- everything that can be refused is refused before the camera opens or the model loads
     if args.mount is not None:
-        L.Mount.parse(args.mount)
+        L.Mount.parse(args.mount, what="--mount")
     if args.height is not None:
         prof.subject_for_height(args.height)  # refuses a height outside 1.0-2.5 m
     if args.recalibrate and not args.profile:

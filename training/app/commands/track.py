@@ -147,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such session or recording")
     if args.mount is not None:
-        L.Mount.parse(args.mount)  # a bad --mount is refused before the model loads
+        L.Mount.parse(args.mount, what="--mount")  # a bad --mount is refused before the model loads
     if args.checkpoint is not None:
         L.load_model(args.checkpoint)  # a bad --checkpoint is refused before the input is read
     colour_frames = None

@@ -151,6 +151,18 @@ def check_arguments(args: argparse.Namespace) -> None:
         raise ValueError("--init starts a new run and --resume continues one: give one of them")
 
 
+FLAGS = {
+    "resume": "--resume",
+    "out_dir": "--out",
+    "max_steps": "--max-steps",
+    "minutes": "--minutes",
+    "rates": "--rates",
+    "rate_fraction": "--rate-fraction",
+    "rate_input": "--rate-input",
+}
+"""`training.learn.train.train`'s parameters as this command's flags, for its messages."""
+
+
 def run(args: argparse.Namespace) -> int:
     import dataclasses
     import json
@@ -168,7 +180,10 @@ def run(args: argparse.Namespace) -> int:
 
     from llt_jax import LLTConfig
     from training.data.windows import AugmentConfig, frames_from_sessions, load_sessions, split_by_session
-    from training.learn.train import MODEL_PRESETS, PRESETS, plot_learning_curves, stored_configs, train
+    from training.learn.config import MODEL_PRESETS, PRESETS
+    from training.learn.curves import plot_learning_curves
+    from training.learn.resume import stored_configs
+    from training.learn.train import train
 
     overrides = {
         "drift_weight": args.drift_weight,
@@ -202,7 +217,10 @@ def run(args: argparse.Namespace) -> int:
         "rate_input",
     )
     sizes = {k: getattr(args, k) for k in size_keys if getattr(args, k) is not None}
-    stored = stored_configs(args.out) if args.resume else None
+    try:
+        stored = stored_configs(args.out) if args.resume else None
+    except ValueError as err:
+        raise ValueError(f"--resume: {err}") from err
     if stored is not None:  # every setting from the checkpoint; flags given must agree with it
         model_config, config = stored
         given = {**{k: v for k, v in overrides.items()}, **sizes}
@@ -311,6 +329,7 @@ def run(args: argparse.Namespace) -> int:
         log=log,
         say=(lambda line: print(line, file=sys.stderr)) if is_main else None,
         init_params=init_params,
+        names=FLAGS,
     )
     if is_main:
         if log_path.exists():
