@@ -72,11 +72,11 @@ def main() -> None:
     t_true = rng.normal(0.0, 0.3, (frames, 2, 3)) + np.array([0.0, 0.4, 0.7])
     markers = np.einsum("nfij,fkj->nfki", R_true, template) + t_true[:, :, None, :]
     markers = (markers + rng.normal(0.0, 0.002, markers.shape)).astype(np.float32)
-    visible = np.ones((frames, 2, 3), bool)
+    visible = np.ones((frames, *L.markers.VISIBLE_SHAPE), bool)
     up = np.array([0.0, -0.94, -0.34], np.float32)
     up /= np.linalg.norm(up)
 
-    a_flat = np.broadcast_to(template, (frames, 2, 3, 3)).reshape(-1, 3, 3)
+    a_flat = np.broadcast_to(template, (frames, *L.markers.MARKERS_SHAPE)).reshape(-1, 3, 3)
     b_flat = markers.reshape(-1, 3, 3)
     reference = kabsch64(a_flat.astype(np.float64), b_flat.astype(np.float64))
 

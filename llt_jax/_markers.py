@@ -37,19 +37,6 @@ class MarkerColour:
     value: float = 235.0
 
 
-DEFAULT_COLOURS: tuple[MarkerColour, ...] = (
-    # left shoe: toe tip, medial ball, lateral ball (`MARKERS`); right shoe the same. Hues 30 units
-    # (60 degrees) apart, so every marker has its own colour and left and right never share one.
-    MarkerColour("left toe tip: red", 0.0),
-    MarkerColour("left medial ball: green", 60.0),
-    MarkerColour("left lateral ball: blue", 120.0),
-    MarkerColour("right toe tip: yellow", 30.0),
-    MarkerColour("right medial ball: cyan", 90.0),
-    MarkerColour("right lateral ball: magenta", 150.0),
-)
-"""The documented default colour set (docs/vision.md), in (foot, marker) order."""
-
-
 @dataclasses.dataclass(frozen=True)
 class MarkerLayout:
     """Three markers on each shoe, described on the left shoe (the right one is its mirror image in y).
@@ -60,7 +47,7 @@ class MarkerLayout:
       lateral_m: (3,) metres toward the left shoe's outside (+y).
       above_sole_m: (3,) metres above the floor with the foot flat.
       normals: (3, 3) outward surface normal under each marker (normalised on use).
-      colours: six `MarkerColour`s in (foot, marker) order.
+      colours: six `MarkerColour`s in (foot, marker) order (the default: docs/vision.md's set).
 
     The standing calibration (`llt_jax.calibrate_template`) fits the layout's nominal shoe to the measured
     markers, so any three markers that are not collinear in the floor plane work.
@@ -71,7 +58,24 @@ class MarkerLayout:
     lateral_m: tuple[float, float, float] = (0.0, -0.035, 0.043)
     above_sole_m: tuple[float, float, float] = (0.04, 0.045, 0.045)
     normals: tuple[tuple[float, float, float], ...] = ((0.6, 0.0, 0.8), (0.0, -0.6, 0.8), (0.0, 0.6, 0.8))
-    colours: tuple[MarkerColour, ...] = DEFAULT_COLOURS
+    colours: tuple[MarkerColour, ...] = (
+        # left shoe: toe tip, medial ball, lateral ball (`MARKERS`); right shoe the same. Hues 30 units
+        # (60 degrees) apart, so every marker has its own colour and left and right never share one.
+        MarkerColour("left toe tip: red", 0.0),
+        MarkerColour("left medial ball: green", 60.0),
+        MarkerColour("left lateral ball: blue", 120.0),
+        MarkerColour("right toe tip: yellow", 30.0),
+        MarkerColour("right medial ball: cyan", 90.0),
+        MarkerColour("right lateral ball: magenta", 150.0),
+    )
+    """The documented default colour set (docs/vision.md): the one home of the marker colours, which the
+    detector (`llt_jax.vision.DetectorConfig`) and the renderer (`training.sim.render.RenderConfig`) take
+    from `DEFAULT_LAYOUT` by default."""
+
+    @property
+    def n_markers(self) -> int:
+        """Markers per shoe."""
+        return len(self.names)
 
 
 DEFAULT_LAYOUT = MarkerLayout()
@@ -79,6 +83,25 @@ DEFAULT_LAYOUT = MarkerLayout()
 ball of the foot (1st and 5th metatarsal heads). Chosen by the visibility study (docs/visibility.md): the
 forefoot is what a waist camera sees past the shin and knee of a walking body, standing and walking, and
 the triangle is wide enough for a well-conditioned 3-marker fit."""
+
+DEFAULT_COLOURS: tuple[MarkerColour, ...] = DEFAULT_LAYOUT.colours
+"""The default layout's colours in (foot, marker) order (a short name for `DEFAULT_LAYOUT.colours`)."""
+
+# The array shapes every stage checks, derived from the layout (DESIGN.md, "Data contracts"): the fits,
+# the detector, the simulator and the session format all take one frame's markers as MARKERS_SHAPE.
+N_FEET = len(FEET)
+N_MARKERS = DEFAULT_LAYOUT.n_markers
+"""Markers per shoe (the Procrustes fits are written for three)."""
+MARKERS_SHAPE = (N_FEET, N_MARKERS, 3)
+"""One frame's marker positions (or a template): (2, 3, 3), feet, markers, xyz."""
+VISIBLE_SHAPE = (N_FEET, N_MARKERS)
+"""One frame's marker visibility: (2, 3)."""
+
+
+def shape_text(*dims: int | str) -> str:
+    """A shape as messages write it: `shape_text("T", *MARKERS_SHAPE)` is "(T, 2, 3, 3)"."""
+    return "(" + ", ".join(str(d) for d in dims) + ")"
+
 
 _MIRROR = np.array([1.0, -1.0, 1.0])
 

@@ -42,7 +42,15 @@ from kinematics.geometry import (
     soa_sub,
 )
 
-from ._markers import DEFAULT_LAYOUT, MarkerLayout, shoe_template
+from ._markers import (
+    DEFAULT_LAYOUT,
+    MARKERS_SHAPE,
+    N_FEET,
+    VISIBLE_SHAPE,
+    MarkerLayout,
+    shape_text,
+    shoe_template,
+)
 
 # Repeated squarings of the shifted Horn matrix: the sub-dominant eigenvector decays as
 # ratio^(2^k); 12 squarings reach float precision for marker triangles down to ~1 % aspect ratio.
@@ -288,8 +296,8 @@ def fit_feet(
     markers = jnp.asarray(markers)
     dtype = markers.dtype if jnp.issubdtype(markers.dtype, jnp.floating) else jnp.float32
     markers = markers.astype(dtype)
-    assert markers.ndim >= 3 and markers.shape[-3:] == (2, 3, 3), (
-        f"markers must be (*batch, 2, 3, 3), got {markers.shape}"
+    assert markers.ndim >= 3 and markers.shape[-3:] == MARKERS_SHAPE, (
+        f"markers must be {shape_text('*batch', *MARKERS_SHAPE)}, got {markers.shape}"
     )
     shape = markers.shape[:-2]  # (*batch, 2): the batch of feet
     # Structure of arrays: marker k, coordinate i -> an array over (*batch, 2).
@@ -429,8 +437,10 @@ def _calibration_inputs(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Markers (T, 2, 3, 3) float64 and their visibility (T, 2, 3) (False where not finite), checked."""
     markers = np.asarray(markers, np.float64)
-    if markers.ndim != 4 or markers.shape[1:] != (2, 3, 3):
-        raise ValueError(f"{where}: markers must have shape (T, 2, 3, 3), got {tuple(markers.shape)}")
+    if markers.ndim != 4 or markers.shape[1:] != MARKERS_SHAPE:
+        raise ValueError(
+            f"{where}: markers must have shape {shape_text('T', *MARKERS_SHAPE)}, got {tuple(markers.shape)}"
+        )
     visible = np.asarray(marker_visible, bool)
     if visible.shape != markers.shape[:3]:
         raise ValueError(
@@ -548,8 +558,8 @@ def calibrate_template_walking(
     n = n / np.linalg.norm(n, axis=-1, keepdims=True)
     nominal = shoe_template(foot_length, ankle_height, layout=layout)
     F, ankle, per_frame, flatness = _flat_foot_fit(np.where(visible[..., None], markers, 0.0), n, nominal)
-    template, F_best, ankle_best = np.zeros((2, 3, 3)), np.zeros((2, 3, 3)), np.zeros((2, 3))
-    counts = np.zeros((2, 3), np.int64)
+    template, counts = np.zeros(MARKERS_SHAPE), np.zeros(VISIBLE_SHAPE, np.int64)
+    F_best, ankle_best = np.zeros((N_FEET, 3, 3)), np.zeros((N_FEET, 3))  # foot axes and ankles
     for foot in range(2):
         full = np.flatnonzero(visible[:, foot].all(-1))
         if len(full) < min_frames:

@@ -31,6 +31,15 @@ def test_a_layout_is_one_description_of_the_left_shoe():
     assert len(L.DEFAULT_LAYOUT.colours) == 6 and len({c.hue for c in L.DEFAULT_LAYOUT.colours}) == 6
 
 
+def test_the_detector_and_the_renderer_take_their_colours_from_the_layout():
+    from llt_jax.vision import DetectorConfig
+    from training.sim.render import RenderConfig
+
+    assert DetectorConfig().colours is L.DEFAULT_LAYOUT.colours
+    assert RenderConfig().colours is L.DEFAULT_LAYOUT.colours
+    assert L.markers.DEFAULT_COLOURS is L.DEFAULT_LAYOUT.colours
+
+
 def test_the_renderer_shoe_carries_every_marker_on_or_outside_its_surface():
     for layout in (L.DEFAULT_LAYOUT, TOP_EDGES):
         t = L.shoe_template(0.27, 0.09, layout=layout)[0]

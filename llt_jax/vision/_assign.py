@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._markers import MARKERS_SHAPE, VISIBLE_SHAPE
 from ._candidates import Candidate
 from ._config import DetectorConfig, DetectorState
 
@@ -19,10 +20,10 @@ def choose(
     cands: list[Candidate], state: DetectorState, t: float, template, cfg: DetectorConfig
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(markers (2, 3, 3), visible (2, 3), pixels (2, 3, 2), ambiguous (2, 3)) of the frame at time t."""
-    markers = np.zeros((2, 3, 3))
-    visible = np.zeros((2, 3), bool)
-    pixels = np.full((2, 3, 2), np.nan)
-    ambiguous = np.zeros((2, 3), bool)
+    markers = np.zeros(MARKERS_SHAPE)
+    visible = np.zeros(VISIBLE_SHAPE, bool)
+    pixels = np.full((*VISIBLE_SHAPE, 2), np.nan)
+    ambiguous = np.zeros(VISIBLE_SHAPE, bool)
     by_label: list[list[Candidate]] = [[] for _ in range(6)]
     for c in cands:
         by_label[c.label].append(c)

@@ -11,14 +11,14 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._markers import DEFAULT_COLOURS, MarkerColour
+from .._markers import DEFAULT_LAYOUT, MARKERS_SHAPE, VISIBLE_SHAPE, MarkerColour
 
 
 @dataclasses.dataclass(frozen=True)
 class DetectorConfig:
     """How the markers are segmented, measured and assigned (defaults for 12 mm spheres, 640x480)."""
 
-    colours: tuple[MarkerColour, ...] = DEFAULT_COLOURS
+    colours: tuple[MarkerColour, ...] = DEFAULT_LAYOUT.colours
     """The six markers' HSV thresholds, in (foot, marker) order."""
     marker_radius: float = 0.012
     """Metres; markers are spheres (or discs) of this radius."""
@@ -99,16 +99,16 @@ class DetectorState(NamedTuple):
 
     @staticmethod
     def initial() -> DetectorState:
-        return DetectorState(np.full((2, 3, 3), np.nan), np.full((2, 3), -np.inf))
+        return DetectorState(np.full(MARKERS_SHAPE, np.nan), np.full(VISIBLE_SHAPE, -np.inf))
 
 
 def no_detection(problem: str, floor_normal_camera: np.ndarray | None = None) -> Detection:
     """The `Detection` of a frame that could not be used: no markers, NaN-free zeros."""
     return Detection(
-        np.zeros((2, 3, 3), np.float32),
-        np.zeros((2, 3), bool),
-        np.full((2, 3, 2), np.nan, np.float32),
-        np.zeros((2, 3), bool),
+        np.zeros(MARKERS_SHAPE, np.float32),
+        np.zeros(VISIBLE_SHAPE, bool),
+        np.full((*VISIBLE_SHAPE, 2), np.nan, np.float32),
+        np.zeros(VISIBLE_SHAPE, bool),
         as_normal(floor_normal_camera),
         problem,
     )

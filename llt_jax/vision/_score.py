@@ -11,6 +11,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .._markers import N_FEET, N_MARKERS, VISIBLE_SHAPE
 from .._procrustes import fit_feet
 
 
@@ -49,12 +50,13 @@ def score_markers(
     visible = np.asarray(visible, bool)
     present = np.asarray(gt_pixels) > 0
     err = np.linalg.norm(markers - gt_markers, axis=-1)  # (T, 2, 3)
-    flat_gt = gt_markers.reshape(-1, 1, 6, 3)
-    flat = markers.reshape(-1, 6, 1, 3)
+    n = N_FEET * N_MARKERS
+    flat_gt = gt_markers.reshape(-1, 1, n, 3)
+    flat = markers.reshape(-1, n, 1, 3)
     d_all = np.linalg.norm(flat - flat_gt, axis=-1)  # (T, 6 detections, 6 truths)
-    d_all = np.where(present.reshape(-1, 1, 6), d_all, np.inf)
+    d_all = np.where(present.reshape(-1, 1, n), d_all, np.inf)
     nearest = np.argmin(d_all, -1).reshape(visible.shape)
-    own = np.arange(6).reshape(2, 3)
+    own = np.arange(n).reshape(VISIBLE_SHAPE)
     right = visible & present & (err < identity_tol) & (nearest == own)
     det = visible & present
     z = gt_markers[..., 2]

@@ -45,6 +45,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 import kinematics as kin
+from llt_jax.markers import VISIBLE_SHAPE
 from training.app import preview_page as page
 
 if TYPE_CHECKING:
@@ -240,7 +241,8 @@ class Preview:
         Args:
           frame: the tracker's output for the frame (numpy arrays); None while calibrating.
           colour: (H, W, 3) uint8 RGB camera image, or None (a marker-only session: a dark canvas).
-          markers: (2, 3, 3) detected markers (left/right, heel/inner/outer), camera frame, metres.
+          markers: (2, 3, 3) detected markers (left/right; toe tip, medial ball, lateral ball), camera
+            frame, metres.
           marker_visible: (2, 3) bool; by default the frame's `marker_visible`.
           status: any of `STATUS_KEYS`: "calibration" (text), "latency_ms" (this frame's latency),
             "fps" (frame rate), "feet_seen" ((2,) fraction of frames that saw each foot, 0..1). Without
@@ -483,7 +485,7 @@ class Preview:
             return
         p_camera, visible = markers
         p_world = p_camera @ T_world_camera[:3, :3].T + T_world_camera[:3, 3]  # (2, 3, 3)
-        colours = np.broadcast_to(np.array(_MARKER_COLOURS, np.uint8)[:, None], (2, 3, 3))
+        colours = np.broadcast_to(np.array(_MARKER_COLOURS, np.uint8)[:, None], (*VISIBLE_SHAPE, 3))  # RGB
         h.markers.points = p_world[visible]
         h.markers.colors = colours[visible]
         h.markers.visible = True

@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 
 import kinematics as kin
+from llt_jax.markers import MARKERS_SHAPE, VISIBLE_SHAPE
 
 if TYPE_CHECKING:
     import viser
@@ -183,7 +184,7 @@ def panel_image(picture: Picture, camera: L.CameraRig | None) -> np.ndarray:
     if camera is None:
         return dash
     if picture.markers is None:
-        markers, visible = np.zeros((2, 3, 3)), np.zeros((2, 3), bool)
+        markers, visible = np.zeros(MARKERS_SHAPE), np.zeros(VISIBLE_SHAPE, bool)
     else:
         markers, visible = picture.markers
     T_waist_camera = None if camera.T_waist_camera is None else np.asarray(camera.T_waist_camera, np.float64)

@@ -40,12 +40,14 @@ import numpy as np
 
 import llt_jax as L
 from kinematics import atomic_write
+from llt_jax.markers import MARKERS_SHAPE, shape_text
 
 FORMAT = "llt-profile"
 VERSION = 1
 SUBJECT_KEYS = ("leg_length", "thigh_length", "shank_length", "hip_width", "foot_length", "ankle_height")
 _THIGH_FRACTION = 0.49  # of the leg (hip to ankle); the template body's proportions
 _LEG_PER_HEIGHT = 0.475  # leg length / body height (Drillis & Contini), as training.data.bvh.motion
+_TEMPLATE_SHAPE = shape_text(*MARKERS_SHAPE)  # "(2, 3, 3)", for the messages
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,9 +112,11 @@ def load_profile(path: str | os.PathLike) -> Profile:
     try:
         template = np.asarray(data["template"], np.float64)
     except (TypeError, ValueError):
-        raise _fail(path, "'template' must be numbers of shape (2, 3, 3)") from None
-    if template.shape != (2, 3, 3):
-        raise _fail(path, f"'template' must have shape (2, 3, 3) (feet, markers, xyz), got {template.shape}")
+        raise _fail(path, f"'template' must be numbers of shape {_TEMPLATE_SHAPE}") from None
+    if template.shape != MARKERS_SHAPE:
+        raise _fail(
+            path, f"'template' must have shape {_TEMPLATE_SHAPE} (feet, markers, xyz), got {template.shape}"
+        )
     if not np.all(np.isfinite(template)):
         raise _fail(path, "'template' holds a value that is not finite")
     if np.abs(template).max() > 0.5:

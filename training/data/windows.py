@@ -136,7 +136,9 @@ def frames_from_sessions(
         parts["markers"].append(np.asarray(s["markers"], np.float32))
         parts["marker_visible"].append(np.asarray(s["marker_visible"], bool))
         parts["floor_normal_camera"].append(np.asarray(s["floor_normal_camera"], np.float32))
-        parts["template"].append(np.broadcast_to(np.asarray(s["template"], np.float32), (t, 2, 3, 3)))
+        parts["template"].append(
+            np.broadcast_to(np.asarray(s["template"], np.float32), (t, *llt_jax.markers.MARKERS_SHAPE))
+        )
         parts["labels"].append(np.asarray(s["labels"], np.float32))
         parts["label_valid"].append(np.asarray(s["label_valid"], bool))
         parts["dt"].append(dt)

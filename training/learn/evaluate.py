@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from kinematics import atomic_path
+from llt_jax.markers import MARKERS_SHAPE, VISIBLE_SHAPE
 from llt_jax.metrics import (
     CLASSES,
     MIN_ANGULAR_RADPS,
@@ -95,8 +96,8 @@ def track_session_batch(
     normals = np.asarray(session["floor_normal_camera"], np.float32)
     out = L.track_batch(
         tracker,
-        np.concatenate([session["markers"], np.zeros((pad, 2, 3, 3), np.float32)]),
-        np.concatenate([session["marker_visible"], np.zeros((pad, 2, 3), bool)]),
+        np.concatenate([session["markers"], np.zeros((pad, *MARKERS_SHAPE), np.float32)]),
+        np.concatenate([session["marker_visible"], np.zeros((pad, *VISIBLE_SHAPE), bool)]),
         np.concatenate([normals, np.repeat(normals[-1:], pad, 0)]) if normals.ndim == 2 else normals,
         np.concatenate([times, times[-1] + np.arange(1, pad + 1) / fps]),
         imu=(session["imu_time"], session["gyro"], session["accel"]) if fused else None,

@@ -32,7 +32,15 @@ import numpy as np
 
 from kinematics.geometry_np import invert_transform
 from llt_jax.camera import DEFAULT_MOUNT, CameraRig, mount_transform
-from llt_jax.markers import DEFAULT_LAYOUT, MarkerLayout, marker_normals
+from llt_jax.markers import (
+    DEFAULT_LAYOUT,
+    MARKERS_SHAPE,
+    N_FEET,
+    VISIBLE_SHAPE,
+    MarkerLayout,
+    marker_normals,
+    shape_text,
+)
 
 THIGH_RADIUS_M = 0.08
 SHANK_RADIUS_M = 0.055
@@ -196,7 +204,7 @@ def leg_occlusion(
     ends = np.concatenate([knee, ankle_top], axis=1)[:, None]
     radius = np.array([thigh_radius, thigh_radius, shank_radius, shank_radius])
     d = segment_distance(np.zeros_like(m_end), m_end, starts, ends)  # (T, 6, 4)
-    return np.any(d < radius, axis=-1).reshape(T, 2, 3)
+    return np.any(d < radius, axis=-1).reshape(T, *VISIBLE_SHAPE)
 
 
 def _burst_mask(
@@ -246,10 +254,15 @@ def observe(
     T_world_foot = np.asarray(motion.T_world_foot, np.float64)
     template = np.asarray(template, np.float64)
     n = T_world_waist.shape[0]
-    if T_world_waist.shape != (n, 4, 4) or T_world_foot.shape != (n, 2, 4, 4) or template.shape != (2, 3, 3):
+    feet_shape = (n, N_FEET, 4, 4)
+    if (
+        T_world_waist.shape != (n, 4, 4)
+        or T_world_foot.shape != feet_shape
+        or template.shape != MARKERS_SHAPE
+    ):
         raise ValueError(
-            f"observe: expected T_world_waist (T,4,4), T_world_foot (T,2,4,4), template (2,3,3); got "
-            f"{T_world_waist.shape}, {T_world_foot.shape}, {template.shape}"
+            f"observe: expected T_world_waist (T,4,4), T_world_foot (T,{N_FEET},4,4), template "
+            f"{shape_text(*MARKERS_SHAPE)}; got {T_world_waist.shape}, {T_world_foot.shape}, {template.shape}"
         )
     fps = float(motion.fps)
 
@@ -277,14 +290,14 @@ def observe(
         in_view &= ~leg_occlusion(markers, legs_camera, noise.thigh_radius, noise.shank_radius)
 
     # Random losses: independent misses, per-foot and global bursts, motion blur.
-    lost = rng.random((n, 2, 3)) < noise.dropout
-    lost |= _burst_mask(rng, n, 2, noise.burst_rate_hz / fps, noise.burst_mean_frames)[:, :, None]
+    lost = rng.random((n, *VISIBLE_SHAPE)) < noise.dropout
+    lost |= _burst_mask(rng, n, N_FEET, noise.burst_rate_hz / fps, noise.burst_mean_frames)[:, :, None]
     lost |= _burst_mask(rng, n, 1, noise.global_burst_rate_hz / fps, noise.burst_mean_frames)[:, :, None]
     if noise.blur_max_drop > 0.0 and n > 1:
         speed_px = np.linalg.norm(np.gradient(uv, axis=0), axis=-1) * fps  # pixels per second
         blur_px = speed_px * noise.exposure_s
         p_blur = np.clip((blur_px - noise.blur_free_px) / noise.blur_scale_px, 0.0, noise.blur_max_drop)
-        lost |= rng.random((n, 2, 3)) < p_blur
+        lost |= rng.random((n, *VISIBLE_SHAPE)) < p_blur
     visible = in_view & ~lost
 
     # RealSense-like noise on what was found: pixel noise, depth sigma ~ z**2, rare outliers.

@@ -37,11 +37,13 @@ import numpy as np
 
 from kinematics.geometry_np import invert_transform, transform_points
 from llt_jax.camera import project, unproject
-from llt_jax.markers import DEFAULT_COLOURS, MarkerColour, shoe_shape
+from llt_jax.markers import DEFAULT_LAYOUT, VISIBLE_SHAPE, MarkerColour, shoe_shape
 from training.sim.depth_noise import depth_camera
 from training.sim.observe import SHANK_RADIUS_M, THIGH_RADIUS_M
 from training.sim.raycast import Hits, Scene, cast_floor, cast_foot, cast_legs, depth_of
 from training.sim.shading import exposure_gain, floor_texture, hsv_rgb, shade
+
+_N_COLOURS = int(np.prod(VISIBLE_SHAPE))  # one colour per marker, in (foot, marker) order
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,8 +52,8 @@ class RenderConfig:
 
     marker_radius: float = 0.012
     """Sphere radius of each marker, metres."""
-    colours: tuple[MarkerColour, ...] = DEFAULT_COLOURS
-    """Marker colours in (foot, marker) order, 6 entries (`llt_jax.markers.DEFAULT_COLOURS`)."""
+    colours: tuple[MarkerColour, ...] = DEFAULT_LAYOUT.colours
+    """Marker colours in (foot, marker) order, 6 entries (the marker layout's, `DEFAULT_LAYOUT.colours`)."""
     exposure_s: float = 0.012
     """Colour exposure time; 0 turns motion blur off."""
     blur_free_px: float = 1.5
@@ -241,9 +243,12 @@ def render_frames(
     session: Mapping[str, np.ndarray], config: RenderConfig = RenderConfig()
 ) -> Iterator[RenderedFrame]:
     """Render every frame of `session` (see the module docstring), one at a time."""
-    if len(config.colours) != 6:
-        raise ValueError(f"RenderConfig.colours must hold 6 marker colours, got {len(config.colours)}")
+    if len(config.colours) != _N_COLOURS:
+        raise ValueError(
+            f"RenderConfig.colours must hold {_N_COLOURS} marker colours, got {len(config.colours)}"
+        )
     rng = np.random.default_rng(config.seed)
+    marker_rgb = np.stack([hsv_rgb(c.hue, c.saturation, c.value) for c in config.colours])
     K = session["intrinsics"].astype(np.float64)
     w, h = (int(v) for v in session["image_size"])
     depth_range = session["depth_range"].astype(np.float64)
@@ -272,7 +277,7 @@ def render_frames(
         texture=floor_texture(rng, config.colours).astype(np.float32),
         tex_scale=1024 / config.floor_texture_m,
         shoe=np.stack(shapes),
-        marker_rgb=np.stack([hsv_rgb(c.hue, c.saturation, c.value) for c in config.colours]).reshape(2, 3, 3),
+        marker_rgb=marker_rgb.reshape(*VISIBLE_SHAPE, 3),  # (foot, marker, rgb)
         shoe_rgb=np.stack([shoe, shoe]),
         trouser_rgb=trouser_palette[rng.integers(len(trouser_palette))],
     )
@@ -303,7 +308,9 @@ def render_frames(
             config.depth_edge_width,
             config.depth_dropout,
         )
-        counts = np.bincount(obj[obj >= 0].astype(np.int64).ravel(), minlength=6)[:6].reshape(2, 3)
+        counts = np.bincount(obj[obj >= 0].astype(np.int64).ravel(), minlength=_N_COLOURS)[
+            :_N_COLOURS
+        ].reshape(VISIBLE_SHAPE)
         zc = np.maximum(geo["markers"][i, ..., 2], 1e-6)
         disc = np.pi * (np.sqrt(K[0] * K[1]) * config.marker_radius / zc) ** 2 * (zc > 0)
         yield RenderedFrame(colour, depth, counts.astype(np.int32), disc.astype(np.float32))
