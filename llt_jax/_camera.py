@@ -3,7 +3,8 @@
 The one place for the camera: the simulator, the renderer, the vision front end, the video and the
 commands all build rigs, mounts and projections here. NumPy (host side). Frames as in DESIGN.md: the
 camera has OpenCV axes (x right, y down, z along the optical axis); `T_waist_camera` maps camera
-coordinates to the waist frame (x forward, y left, z up). Intrinsics are `(fx, fy, cx, cy)` in pixels.
+coordinates to the waist frame (x forward, y left, z up). Intrinsics are `(fx, fy, cx, cy)` in pixels, named
+as `Intrinsics` where they cross the API and a (4,) array in files.
 """
 
 from __future__ import annotations
@@ -99,18 +100,46 @@ def mount_transform(
     return T
 
 
-def check_intrinsics(value, where: str) -> np.ndarray:
-    """`(fx, fy, cx, cy)` as float32 (4,), or a ValueError naming `where` and what is wrong."""
+class Intrinsics(NamedTuple):
+    """A pinhole camera's intrinsics in pixels: focal lengths `fx`, `fy` and principal point `cx`, `cy`.
+
+    The named form in which intrinsics cross the API (`CameraRig.pinhole`, `project`, the renderer);
+    files keep the (4,) array `intrinsics` in this order (`as_array`; `Intrinsics.of` reads one back,
+    checked). Being a tuple, it also passes wherever a (4,) array-like is taken."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    @staticmethod
+    def of(value, where: str = "intrinsics") -> Intrinsics:
+        """`Intrinsics` of a (4,) array-like `(fx, fy, cx, cy)` (or an `Intrinsics`), checked: a ValueError
+        naming `where` and what is wrong."""
+        return Intrinsics(*(float(v) for v in _checked_intrinsics(value, where)))
+
+    def as_array(self, dtype=np.float64) -> np.ndarray:
+        """The (4,) array `(fx, fy, cx, cy)`, as session and recording files hold it."""
+        return np.array(self, dtype=dtype)
+
+
+def _checked_intrinsics(value, where: str) -> np.ndarray:
     k = np.asarray(value, dtype=np.float64).reshape(-1)
     if k.shape != (4,) or not np.all(np.isfinite(k)) or k[0] <= 0 or k[1] <= 0:
         raise ValueError(
             f"{where}: intrinsics must be 4 finite numbers fx, fy, cx, cy with fx, fy > 0, got {value!r}"
         )
-    return k.astype(np.float32)
+    return k
 
 
-def project(p_camera: np.ndarray, intrinsics) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel coordinates (..., 2) and depth z (...) of points (..., 3) in the camera frame.
+def check_intrinsics(value, where: str) -> np.ndarray:
+    """`(fx, fy, cx, cy)` as float32 (4,), or a ValueError naming `where` and what is wrong."""
+    return _checked_intrinsics(value, where).astype(np.float32)
+
+
+def project(p_camera: np.ndarray, intrinsics: Intrinsics | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel coordinates (..., 2) and depth z (...) of points (..., 3) in the camera frame; `intrinsics` an
+    `Intrinsics` or its (4,) array.
 
     Points on the camera plane (|z| <= 1e-9) are projected as if at z = 1e-9 (far outside the image);
     callers that draw must drop z <= 0 themselves."""
@@ -122,8 +151,9 @@ def project(p_camera: np.ndarray, intrinsics) -> tuple[np.ndarray, np.ndarray]:
     return np.stack([u, v], axis=-1), z
 
 
-def unproject(uv: np.ndarray, z: np.ndarray, intrinsics) -> np.ndarray:
-    """Points (..., 3) in the camera frame from pixels (..., 2) and depth (...)."""
+def unproject(uv: np.ndarray, z: np.ndarray, intrinsics: Intrinsics | np.ndarray) -> np.ndarray:
+    """Points (..., 3) in the camera frame from pixels (..., 2) and depth (...); `intrinsics` an
+    `Intrinsics` or its (4,) array."""
     fx, fy, cx, cy = (float(v) for v in intrinsics)
     x = (uv[..., 0] - cx) * z / fx
     y = (uv[..., 1] - cy) * z / fy
@@ -182,6 +212,11 @@ class CameraRig:
         return CameraRig.from_fov(
             T_waist_camera=mount_transform(pitch_down_deg, forward, 0.0, height, roll_deg=roll_deg)
         )
+
+    @property
+    def pinhole(self) -> Intrinsics:
+        """The intrinsics, named."""
+        return Intrinsics(*(float(v) for v in self.intrinsics))
 
     def project(self, p_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pixel coordinates (..., 2) and depth z (...) of points (..., 3) in the camera frame."""

@@ -8,6 +8,7 @@ from ._camera import D455_FOV_DEG as D455_FOV_DEG
 from ._camera import DEFAULT_MOUNT as DEFAULT_MOUNT
 from ._camera import PORTRAIT_ROLL_DEG as PORTRAIT_ROLL_DEG
 from ._camera import CameraRig as CameraRig
+from ._camera import Intrinsics as Intrinsics
 from ._camera import Mount as Mount
 from ._camera import check_intrinsics as check_intrinsics
 from ._camera import intrinsics_from_fov as intrinsics_from_fov

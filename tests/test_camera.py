@@ -290,3 +290,18 @@ def test_fitting_the_observed_markers_recovers_the_true_feet():
         sel = kind == k
         assert sel.any()
         assert np.median(err_t[sel]) < max_t and np.median(err_deg[sel]) < max_deg, (k, np.median(err_t[sel]))
+
+
+def test_intrinsics_named_round_trip_and_checked():
+    rig = L.CameraRig.default()
+    k = rig.pinhole
+    assert isinstance(k, L.camera.Intrinsics) and k.fx > 0 and k.cx == rig.intrinsics[2]
+    np.testing.assert_array_equal(k.as_array(), rig.intrinsics)  # files keep the (4,) array
+    assert L.camera.Intrinsics.of(rig.intrinsics.astype(np.float32)) == L.camera.Intrinsics.of(
+        k.as_array(np.float32)
+    )
+    p = np.array([[0.1, -0.2, 1.3], [0.0, 0.05, 0.4]])
+    for a, b in zip(L.camera.project(p, k), L.camera.project(p, rig.intrinsics), strict=True):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="session intrinsics: intrinsics must be 4 finite numbers"):
+        L.camera.Intrinsics.of([600.0, 0.0, 320.0, 240.0], "session intrinsics")

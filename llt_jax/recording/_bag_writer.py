@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterable
 
 import numpy as np
 
+from .._camera import Intrinsics
 from ._frame import Frame
 from ._realsense import _import_realsense
 
@@ -59,7 +60,7 @@ def write_realsense_bag(
 
 def _write(rs, path, frames, image_size, intrinsics, fps, depth_scale, imu, progress) -> pathlib.Path:
     w, h = (int(v) for v in image_size)
-    fx, fy, cx, cy = (float(v) for v in np.asarray(intrinsics, np.float64))
+    fx, fy, cx, cy = Intrinsics.of(intrinsics, "write_realsense_bag: intrinsics")
     dev = rs.software_device()
     intr = rs.intrinsics()
     intr.width, intr.height, intr.fx, intr.fy, intr.ppx, intr.ppy = w, h, fx, fy, cx, cy

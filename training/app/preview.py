@@ -425,8 +425,7 @@ class Preview:
                 T_world_camera = T_world_waist @ np.asarray(camera.T_waist_camera, np.float64)
                 self._draw_markers(work.markers, T_world_camera)
                 w, hgt = (float(v) for v in camera.image_size)
-                fy = float(np.asarray(camera.intrinsics)[1])
-                h.frustum.fov = float(2 * np.arctan2(hgt / 2, fy))
+                h.frustum.fov = float(2 * np.arctan2(hgt / 2, camera.pinhole.fy))
                 h.frustum.aspect = w / hgt
                 h.frustum.position = T_world_camera[:3, 3]
                 h.frustum.wxyz = page.wxyz(T_world_camera[:3, :3])

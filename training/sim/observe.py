@@ -31,7 +31,7 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from kinematics.geometry_np import invert_transform
-from llt_jax.camera import DEFAULT_MOUNT, CameraRig, mount_transform
+from llt_jax.camera import DEFAULT_MOUNT, CameraRig, Intrinsics, mount_transform
 from llt_jax.markers import (
     DEFAULT_LAYOUT,
     MARKERS_SHAPE,
@@ -80,9 +80,10 @@ def sample_rig(
         roll_deg=roll_deg + rng.uniform(-2.0, 2.0),
         yaw_deg=rng.uniform(-2.0, 2.0),
     )
-    fx, fy, cx, cy = base.intrinsics
+    k = base.pinhole
     scale = 1.0 + rng.uniform(-0.015, 0.015)
-    intrinsics = np.array([fx * scale, fy * scale, cx + rng.uniform(-6, 6), cy + rng.uniform(-6, 6)])
+    intrinsics = Intrinsics(k.fx * scale, k.fy * scale, k.cx + rng.uniform(-6, 6), k.cy + rng.uniform(-6, 6))
+    intrinsics = intrinsics.as_array()
     return CameraRig(intrinsics, base.image_size.copy(), base.depth_range.copy(), T)
 
 

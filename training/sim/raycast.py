@@ -16,7 +16,7 @@ import dataclasses
 
 import numpy as np
 
-from llt_jax.camera import project
+from llt_jax.camera import Intrinsics, project
 
 
 class Hits:
@@ -36,12 +36,12 @@ class Hits:
         self.normal[ys, xs][better] = normal[better]
 
 
-def sphere_box(center: np.ndarray, radius: float, K: np.ndarray, shape: tuple[int, int], pad: int = 2):
+def sphere_box(center: np.ndarray, radius: float, K: Intrinsics, shape: tuple[int, int], pad: int = 2):
     """Pixel slices covering a sphere of `radius` at `center` (camera frame), or None if not in view."""
     z = center[2]
     if z <= radius * 1.05:
         return None
-    fx, fy = K[0], K[1]
+    fx, fy = K.fx, K.fy
     u, v = project(center, K)[0]
     # the projected sphere's extent, conservatively
     s = radius / np.sqrt(max(z * z - radius * radius, 1e-12))
@@ -107,14 +107,14 @@ def ray_capsule(d: np.ndarray, pa: np.ndarray, pb: np.ndarray, r: float):
     return t, n
 
 
-def capsule_box(pa, pb, r, K, shape, near: float = 0.03):
+def capsule_box(pa, pb, r, K: Intrinsics, shape, near: float = 0.03):
     """Pixel slices covering a capsule: its axis sampled, clipped to z > near, each sample padded by r."""
     s = np.linspace(0.0, 1.0, 12)[:, None]
     pts = pa + s * (pb - pa)
     pts = pts[pts[:, 2] > near + r]
     if len(pts) == 0:
         return None
-    fx, fy = K[0], K[1]
+    fx, fy = K.fx, K.fy
     z = pts[:, 2]
     u, v = project(pts, K)[0].T
     # between samples the axis moves at most half a sample spacing; pad by that and the radius
@@ -132,8 +132,8 @@ def capsule_box(pa, pb, r, K, shape, near: float = 0.03):
 class Scene:
     """What stays fixed over a session's frames: the camera, its rays, the shoes' shapes, the materials."""
 
-    K: np.ndarray
-    """Shape: (4,) float64 intrinsics fx, fy, cx, cy."""
+    K: Intrinsics
+    """The camera's intrinsics (pixels)."""
     shape: tuple[int, int]
     """Image (height, width)."""
     dirs: np.ndarray

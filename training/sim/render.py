@@ -36,7 +36,7 @@ from typing import NamedTuple
 import numpy as np
 
 from kinematics.geometry_np import invert_transform, transform_points
-from llt_jax.camera import project, unproject
+from llt_jax.camera import Intrinsics, project, unproject
 from llt_jax.markers import DEFAULT_LAYOUT, VISIBLE_SHAPE, MarkerColour, shoe_shape
 from training.sim.depth_noise import depth_camera
 from training.sim.observe import SHANK_RADIUS_M, THIGH_RADIUS_M
@@ -173,7 +173,7 @@ def _foot_motion(scene: Scene, geo, i: int, f: int, half: float):
     zmin = float(min(e[:, 2].min() for e in ends))
     if not np.isfinite(motion) or zmin <= 0.05:
         return 0.0, None
-    pad = K[0] * 0.2 / zmin
+    pad = K.fx * 0.2 / zmin
     x0, x1 = int(max(0, pts[:, 0].min() - pad)), int(min(scene.shape[1], pts[:, 0].max() + pad))
     y0, y1 = int(max(0, pts[:, 1].min() - pad)), int(min(scene.shape[0], pts[:, 1].max() + pad))
     if x0 >= x1 or y0 >= y1:
@@ -249,7 +249,7 @@ def render_frames(
         )
     rng = np.random.default_rng(config.seed)
     marker_rgb = np.stack([hsv_rgb(c.hue, c.saturation, c.value) for c in config.colours])
-    K = session["intrinsics"].astype(np.float64)
+    K = Intrinsics.of(session["intrinsics"], "render_frames: session['intrinsics']")
     w, h = (int(v) for v in session["image_size"])
     depth_range = session["depth_range"].astype(np.float64)
     fps = float(session["fps"])
@@ -285,7 +285,7 @@ def render_frames(
     n_steps = max(1, int(duration / 4.0))
     steps = np.stack([times[0] + rng.uniform(0, duration, n_steps), rng.uniform(0.75, 1.3, n_steps)], -1)
     light_phase = rng.uniform(0, 2 * np.pi)
-    vignette = (1.0 - 0.25 * (((u - K[2]) / w) ** 2 + ((v - K[3]) / h) ** 2))[..., None].astype(np.float32)
+    vignette = (1.0 - 0.25 * (((u - K.cx) / w) ** 2 + ((v - K.cy) / h) ** 2))[..., None].astype(np.float32)
     for i in range(len(times)):
         t = times[i]
         ang = light_phase + (0.15 * t if config.lighting_changes else 0.0)
@@ -312,7 +312,7 @@ def render_frames(
             :_N_COLOURS
         ].reshape(VISIBLE_SHAPE)
         zc = np.maximum(geo["markers"][i, ..., 2], 1e-6)
-        disc = np.pi * (np.sqrt(K[0] * K[1]) * config.marker_radius / zc) ** 2 * (zc > 0)
+        disc = np.pi * (np.sqrt(K.fx * K.fy) * config.marker_radius / zc) ** 2 * (zc > 0)
         yield RenderedFrame(colour, depth, counts.astype(np.int32), disc.astype(np.float32))
 
 
