@@ -96,6 +96,8 @@ MARKERS_SHAPE = (N_FEET, N_MARKERS, 3)
 """One frame's marker positions (or a template): (2, 3, 3), feet, markers, xyz."""
 VISIBLE_SHAPE = (N_FEET, N_MARKERS)
 """One frame's marker visibility: (2, 3)."""
+N_MARKERS_TOTAL = N_FEET * N_MARKERS
+"""Every marker of both shoes (6): the detector's colour labels, in (foot, marker) order."""
 
 
 def shape_text(*dims: int | str) -> str:

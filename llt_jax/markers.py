@@ -13,6 +13,7 @@ from ._markers import MARKERS_SHAPE as MARKERS_SHAPE
 from ._markers import MEDIAL as MEDIAL
 from ._markers import N_FEET as N_FEET
 from ._markers import N_MARKERS as N_MARKERS
+from ._markers import N_MARKERS_TOTAL as N_MARKERS_TOTAL
 from ._markers import TOE as TOE
 from ._markers import VISIBLE_SHAPE as VISIBLE_SHAPE
 from ._markers import MarkerColour as MarkerColour

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._markers import MARKERS_SHAPE, VISIBLE_SHAPE
+from .._markers import MARKERS_SHAPE, N_MARKERS_TOTAL, VISIBLE_SHAPE
 from ._candidates import Candidate
 from ._config import DetectorConfig, DetectorState
 
@@ -24,7 +24,7 @@ def choose(
     visible = np.zeros(VISIBLE_SHAPE, bool)
     pixels = np.full((*VISIBLE_SHAPE, 2), np.nan)
     ambiguous = np.zeros(VISIBLE_SHAPE, bool)
-    by_label: list[list[Candidate]] = [[] for _ in range(6)]
+    by_label: list[list[Candidate]] = [[] for _ in range(N_MARKERS_TOTAL)]
     for c in cands:
         by_label[c.label].append(c)
     for label, group in enumerate(by_label):

@@ -13,7 +13,7 @@ from collections.abc import Iterable
 import cv2
 import numpy as np
 
-from .._markers import MarkerColour
+from .._markers import N_MARKERS_TOTAL, MarkerColour
 from .._procrustes import calibrate_template, calibrate_template_walking
 from ..recording import Frame
 from ._candidates import candidates, colour_tables
@@ -32,7 +32,7 @@ def calibrate_colours(
     wide = tuple(dataclasses.replace(c, hue_tol=15.0, s_min=60.0, v_min=25.0) for c in config.colours)
     wide_cfg = dataclasses.replace(config, colours=wide, area_ratio=(0.1, 6.0))
     tables = colour_tables(wide, config.coarse_relax)
-    samples: list[list[np.ndarray]] = [[] for _ in range(6)]
+    samples: list[list[np.ndarray]] = [[] for _ in range(N_MARKERS_TOTAL)]
     n_frames = 0
     for frame in frames:
         if not frame.usable:
@@ -41,7 +41,7 @@ def calibrate_colours(
         depth_m = frame.depth_m()
         cands = candidates(frame.colour, depth_m, frame.intrinsics, tables, wide_cfg)
         hsv = None
-        for label in range(6):
+        for label in range(N_MARKERS_TOTAL):
             group = [c for c in cands if c.label == label]
             if not group:
                 continue

@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 from .._camera import unproject
-from .._markers import MarkerColour
+from .._markers import N_MARKERS_TOTAL, MarkerColour
 from ._config import DetectorConfig
 
 
@@ -44,8 +44,10 @@ def colour_tables(colours: Sequence[MarkerColour], relax: float = 1.0) -> _Table
 
 @functools.lru_cache(maxsize=16)
 def _tables(colours: tuple[MarkerColour, ...], relax: float) -> _Tables:
-    if len(colours) != 6:
-        raise ValueError(f"DetectorConfig.colours must hold 6 marker colours, got {len(colours)}")
+    if len(colours) != N_MARKERS_TOTAL:
+        raise ValueError(
+            f"DetectorConfig.colours must hold {N_MARKERS_TOTAL} marker colours, got {len(colours)}"
+        )
     hue_label = np.zeros(256, np.uint8)
     best = np.full(256, np.inf)
     h = np.arange(256, dtype=np.float64)

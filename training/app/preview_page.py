@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 
 import kinematics as kin
-from llt_jax.markers import MARKERS_SHAPE, VISIBLE_SHAPE
+from llt_jax.markers import MARKERS_SHAPE, N_MARKERS_TOTAL, VISIBLE_SHAPE
 
 if TYPE_CHECKING:
     import viser
@@ -105,8 +105,8 @@ def build_page(server: viser.ViserServer, shoes: Sequence[Mapping[str, Any]]) ->
     )
     markers = scene.add_point_cloud(
         "/world/markers",
-        np.zeros((6, 3)),
-        np.zeros((6, 3), np.uint8),
+        np.zeros((N_MARKERS_TOTAL, 3)),
+        np.zeros((N_MARKERS_TOTAL, 3), np.uint8),
         point_size=0.022,
         point_shape="circle",
         precision="float32",

@@ -36,6 +36,7 @@ from llt_jax.markers import (
     DEFAULT_LAYOUT,
     MARKERS_SHAPE,
     N_FEET,
+    N_MARKERS_TOTAL,
     VISIBLE_SHAPE,
     MarkerLayout,
     marker_normals,
@@ -194,7 +195,7 @@ def leg_occlusion(
     Returns (T, 2, 3) bool, True = occluded.
     """
     T = markers_camera.shape[0]
-    m = markers_camera.reshape(T, 6, 1, 3)
+    m = markers_camera.reshape(T, N_MARKERS_TOTAL, 1, 3)
     dist = np.linalg.norm(m, axis=-1, keepdims=True)
     m_end = m * np.maximum(dist - 0.015, 0.0) / np.maximum(dist, 1e-9)
     hip, knee, ankle = legs_camera[:, :, 0], legs_camera[:, :, 1], legs_camera[:, :, 2]

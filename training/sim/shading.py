@@ -12,7 +12,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from llt_jax.markers import MarkerColour
+from llt_jax.markers import N_MARKERS_TOTAL, MarkerColour
 from training.sim.raycast import Hits, Scene
 
 
@@ -47,8 +47,8 @@ def floor_texture(
     stripe = (np.floor(yy * 40) % 6).astype(np.int64)
     between = np.array([(c.hue + (15 if k % 2 else -15)) % 180 for k, c in enumerate(colours)], np.float32)
     rug = np.stack([between[stripe], 170 * ones, 120 + noise(64, 6)], -1)
-    for k in range(6):
-        for _ in range(6):
+    for k in range(len(colours)):
+        for _ in range(6):  # six spots of each marker's colour
             centre = (int(rng.integers(size)), int(rng.integers(size)))
             radius = int(rng.uniform(0.01, 0.03) * size)
             cv2.circle(rug, centre, radius, (float(colours[k].hue), 70.0, 170.0), -1)
@@ -101,9 +101,9 @@ def shade(scene: Scene, hits: Hits, light: np.ndarray, T_world_camera: np.ndarra
         base = np.zeros((len(ids), 3), np.float32)
         diffuse = np.full((len(ids), 1), 0.6, np.float32)
         shine = np.zeros((len(ids), 1), np.float32)
-        for label in range(6):
+        for label in range(N_MARKERS_TOTAL):
             sel = ids == label
-            base[sel], diffuse[sel], shine[sel] = scene.marker_rgb.reshape(6, 3)[label], 0.75, 0.5
+            base[sel], diffuse[sel], shine[sel] = scene.marker_rgb.reshape(-1, 3)[label], 0.75, 0.5
         for f in range(2):
             sel = ids == 10 + f
             base[sel], diffuse[sel], shine[sel] = scene.shoe_rgb[f], 0.65, 0.15
