@@ -70,7 +70,7 @@ def wxyz(R: np.ndarray) -> np.ndarray:
 
 def build_page(server: viser.ViserServer, shoes: Sequence[Mapping[str, Any]]) -> PreviewHandles:
     """The scene and the GUI, built once (no node is added later): `shoes` are the left and right
-    `shoe_box`es."""
+    `shoe_box`es. Over 80 lines as a list of the page's nodes, top to bottom, and their settings."""
     server.gui.configure_theme(show_share_button=False, control_width="medium")
     server.initial_camera.position = (-1.8, 1.4, 1.35)
     server.initial_camera.look_at = (0.3, 0.0, 0.5)

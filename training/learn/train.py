@@ -332,6 +332,8 @@ def _train(
     init_params: Any,
     names: Mapping[str, str],
 ) -> dict[str, Any]:
+    # Over 80 lines on purpose: the one readable trainer top to bottom (STYLE.md, as big_vision's train.py):
+    # data, devices, model and optimiser, restore, save, loop, each a marked section sharing the run's state.
     import orbax.checkpoint as ocp
     from tqdm.auto import tqdm
 
