@@ -33,7 +33,7 @@ import numpy as np
 from flax import nnx
 from jax import Array
 
-from kinematics._geometry import matrix_from_rot6d, safe_arctan2, wrap_angle
+from kinematics.geometry import matrix_from_rot6d, safe_arctan2, wrap_angle
 
 from ._imu import N_IMU
 

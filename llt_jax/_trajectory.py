@@ -13,7 +13,7 @@ import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
-from kinematics._geometry import planar_pose, wrap_angle
+from kinematics.geometry import planar_pose, wrap_angle
 
 
 def smooth_heading(yaw: ArrayLike, window: int) -> Array:

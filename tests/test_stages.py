@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import kinematics as kin
 import llt_jax as L
 from llt_jax import stages
 from training.data.simulated import simulate_session
@@ -85,9 +86,9 @@ def test_a_new_stage_is_inserted_without_touching_the_library(session, tracker):
     batch = L.track_batch(no_turn, *inputs)
     state, stream = _step_all(no_turn, *inputs)
     assert int(state.stages["no_turn"]) == 90
-    yaw = np.asarray(L.yaw_of(batch.T_world_waist[:, :3, :3]))
+    yaw = np.asarray(kin.geometry.yaw_of(batch.T_world_waist[:, :3, :3]))
     np.testing.assert_allclose(yaw, 0.0, atol=1e-6)  # the trunk never turns
-    assert np.abs(np.asarray(L.yaw_of(base.T_world_waist[:, :3, :3]))).max() > 1e-3  # ... where it did
+    assert np.abs(np.asarray(kin.geometry.yaw_of(base.T_world_waist[:, :3, :3]))).max() > 1e-3  # ... where it did
     np.testing.assert_allclose(np.stack([o.T_world_waist for o in stream]), batch.T_world_waist, atol=1e-4)
 
 

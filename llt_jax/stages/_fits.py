@@ -5,7 +5,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jax import Array
 
-from kinematics._geometry import make_transform
+from kinematics.geometry import make_transform
 
 from .._procrustes import features_from_fit, fit_feet
 from ._base import Signals, Stateless, stage

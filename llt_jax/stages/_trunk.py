@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from kinematics._geometry import floor_frame, make_transform, rot_z
+from kinematics.geometry import floor_frame, make_transform, rot_z
 
 from .._trajectory import integrate_labels, integrate_path
 from ._base import Signals, Stage, stage

@@ -10,7 +10,7 @@ markers (which turns a 3D fit into a planar fit, or hides the foot) and hidden w
 frames, so training sees the same fits, and the same failures, as inference.
 
 With `imu=True` (a model with IMU inputs, `LLTConfig.imu`), each session's IMU samples go through the
-tracker's own fusion (`llt_jax._imu.imu_frames`, causal, frame by frame) once, at load: the table gets the
+tracker's own fusion (`llt_jax.imu.imu_frames`, causal, frame by frame) once, at load: the table gets the
 per-frame IMU summary, its validity and gravity's up in the camera frame (which replaces the floor normal
 in the fits where the IMU is valid, as in the tracker); `augment` hides the IMU for bursts of frames and
 whole windows, so that the model also learns to do without it.
@@ -93,13 +93,13 @@ _IMU_BUCKET = 512
 def session_imu(session: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The tracker's IMU fusion over one session: per-frame summary (T, N_IMU), valid (T,) and up in the
     camera frame (T, 3); all invalid for a session without IMU."""
-    from llt_jax import _imu
-
     t = int(np.asarray(session["labels"]).shape[0])
     if "imu_time" not in session:
-        return np.zeros((t, _imu.N_IMU), np.float32), np.zeros(t, bool), np.zeros((t, 3), np.float32)
+        return np.zeros((t, llt_jax.imu.N_IMU), np.float32), np.zeros(t, bool), np.zeros((t, 3), np.float32)
     times = np.asarray(session["timestamps"], np.float64)
-    samples, mask = _imu.pack_session_imu(times, session["imu_time"], session["gyro"], session["accel"])
+    samples, mask = llt_jax.imu.pack_session_imu(
+        times, session["imu_time"], session["gyro"], session["accel"]
+    )
     frame_dt = np.diff(times, prepend=times[0]).astype(np.float32)
     pad = -t % _IMU_BUCKET  # a few compiled lengths for sessions of many lengths; the scan is causal
     samples = np.concatenate([samples, np.zeros((pad, *samples.shape[1:]), np.float32)])
@@ -109,13 +109,13 @@ def session_imu(session: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray,
     R_waist_imu = (np.asarray(session["T_waist_camera"], np.float64)[:3, :3] @ T_ci[:3, :3]).astype(
         np.float32
     )
-    lever = _imu.imu_lever(session["T_waist_camera"], T_ci)
+    lever = llt_jax.imu.imu_lever(session["T_waist_camera"], T_ci)
     out = _imu_frames(samples, mask, frame_dt, R_waist_imu, np.float32(1.0 / float(session["fps"])), lever)
     up_camera = np.asarray(out.up[:t]) @ T_ci[:3, :3].T.astype(np.float32)
     return np.asarray(out.summary[:t]), np.asarray(out.valid[:t]), up_camera.astype(np.float32)
 
 
-_imu_frames = jax.jit(llt_jax._imu.imu_frames)  # compiled on first use, once per session length bucket
+_imu_frames = jax.jit(llt_jax.imu.imu_frames)  # compiled on first use, once per session length bucket
 
 
 def frames_from_sessions(
@@ -136,7 +136,9 @@ def frames_from_sessions(
         parts["markers"].append(np.asarray(s["markers"], np.float32))
         parts["marker_visible"].append(np.asarray(s["marker_visible"], bool))
         parts["floor_normal_camera"].append(np.asarray(s["floor_normal_camera"], np.float32))
-        parts["template"].append(np.broadcast_to(np.asarray(s["template"], np.float32), (t, 2, 3, 3)))
+        parts["template"].append(
+            np.broadcast_to(np.asarray(s["template"], np.float32), (t, *llt_jax.markers.MARKERS_SHAPE))
+        )
         parts["labels"].append(np.asarray(s["labels"], np.float32))
         parts["label_valid"].append(np.asarray(s["label_valid"], bool))
         parts["dt"].append(dt)
@@ -230,16 +232,19 @@ RATE_LAG = 1
 model frame after the window's last slot, so that frame is read from the data's last frame."""
 
 
-def rate_patterns(rates: Sequence[float], data_fps: float) -> tuple[tuple[int, int], ...]:
+def rate_patterns(
+    rates: Sequence[float], data_fps: float, what: str = "rates"
+) -> tuple[tuple[int, int], ...]:
     """The `llt_jax.resampling` (p, q) of each camera rate for a model at `data_fps`, for the rates the
     tracker upsamples (p > q); a rate at or above the data's (every k-th frame, or frame for slot) needs
-    no emulation and is left out. Raises for a rate below half the data's (p > q + 1)."""
+    no emulation and is left out. Raises for a rate below half the data's (p > q + 1); the error names
+    `what`."""
     out = []
     for r in rates:
         p, q = llt_jax.resampling(r, data_fps)
         if p > q + 1:  # the camera-rate target of the newest frame would reach past the window's data
             raise ValueError(
-                f"--rates: {r:g} fps cannot be emulated from {data_fps:g} fps data (the lowest is half the "
+                f"{what}: {r:g} fps cannot be emulated from {data_fps:g} fps data (the lowest is half the "
                 "data's rate, at most one emulated slot between two camera frames)"
             )
         if p > q and (p, q) not in out:

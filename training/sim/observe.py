@@ -31,8 +31,17 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from kinematics.geometry_np import invert_transform
-from llt_jax._camera import DEFAULT_MOUNT, CameraRig, mount_transform
-from llt_jax._markers import DEFAULT_LAYOUT, MarkerLayout, marker_normals
+from llt_jax.camera import DEFAULT_MOUNT, CameraRig, Intrinsics, mount_transform
+from llt_jax.markers import (
+    DEFAULT_LAYOUT,
+    MARKERS_SHAPE,
+    N_FEET,
+    N_MARKERS_TOTAL,
+    VISIBLE_SHAPE,
+    MarkerLayout,
+    marker_normals,
+    shape_text,
+)
 
 THIGH_RADIUS_M = 0.08
 SHANK_RADIUS_M = 0.055
@@ -72,9 +81,10 @@ def sample_rig(
         roll_deg=roll_deg + rng.uniform(-2.0, 2.0),
         yaw_deg=rng.uniform(-2.0, 2.0),
     )
-    fx, fy, cx, cy = base.intrinsics
+    k = base.pinhole
     scale = 1.0 + rng.uniform(-0.015, 0.015)
-    intrinsics = np.array([fx * scale, fy * scale, cx + rng.uniform(-6, 6), cy + rng.uniform(-6, 6)])
+    intrinsics = Intrinsics(k.fx * scale, k.fy * scale, k.cx + rng.uniform(-6, 6), k.cy + rng.uniform(-6, 6))
+    intrinsics = intrinsics.as_array()
     return CameraRig(intrinsics, base.image_size.copy(), base.depth_range.copy(), T)
 
 
@@ -185,7 +195,7 @@ def leg_occlusion(
     Returns (T, 2, 3) bool, True = occluded.
     """
     T = markers_camera.shape[0]
-    m = markers_camera.reshape(T, 6, 1, 3)
+    m = markers_camera.reshape(T, N_MARKERS_TOTAL, 1, 3)
     dist = np.linalg.norm(m, axis=-1, keepdims=True)
     m_end = m * np.maximum(dist - 0.015, 0.0) / np.maximum(dist, 1e-9)
     hip, knee, ankle = legs_camera[:, :, 0], legs_camera[:, :, 1], legs_camera[:, :, 2]
@@ -196,7 +206,7 @@ def leg_occlusion(
     ends = np.concatenate([knee, ankle_top], axis=1)[:, None]
     radius = np.array([thigh_radius, thigh_radius, shank_radius, shank_radius])
     d = segment_distance(np.zeros_like(m_end), m_end, starts, ends)  # (T, 6, 4)
-    return np.any(d < radius, axis=-1).reshape(T, 2, 3)
+    return np.any(d < radius, axis=-1).reshape(T, *VISIBLE_SHAPE)
 
 
 def _burst_mask(
@@ -246,10 +256,15 @@ def observe(
     T_world_foot = np.asarray(motion.T_world_foot, np.float64)
     template = np.asarray(template, np.float64)
     n = T_world_waist.shape[0]
-    if T_world_waist.shape != (n, 4, 4) or T_world_foot.shape != (n, 2, 4, 4) or template.shape != (2, 3, 3):
+    feet_shape = (n, N_FEET, 4, 4)
+    if (
+        T_world_waist.shape != (n, 4, 4)
+        or T_world_foot.shape != feet_shape
+        or template.shape != MARKERS_SHAPE
+    ):
         raise ValueError(
-            f"observe: expected T_world_waist (T,4,4), T_world_foot (T,2,4,4), template (2,3,3); got "
-            f"{T_world_waist.shape}, {T_world_foot.shape}, {template.shape}"
+            f"observe: expected T_world_waist (T,4,4), T_world_foot (T,{N_FEET},4,4), template "
+            f"{shape_text(*MARKERS_SHAPE)}; got {T_world_waist.shape}, {T_world_foot.shape}, {template.shape}"
         )
     fps = float(motion.fps)
 
@@ -277,14 +292,14 @@ def observe(
         in_view &= ~leg_occlusion(markers, legs_camera, noise.thigh_radius, noise.shank_radius)
 
     # Random losses: independent misses, per-foot and global bursts, motion blur.
-    lost = rng.random((n, 2, 3)) < noise.dropout
-    lost |= _burst_mask(rng, n, 2, noise.burst_rate_hz / fps, noise.burst_mean_frames)[:, :, None]
+    lost = rng.random((n, *VISIBLE_SHAPE)) < noise.dropout
+    lost |= _burst_mask(rng, n, N_FEET, noise.burst_rate_hz / fps, noise.burst_mean_frames)[:, :, None]
     lost |= _burst_mask(rng, n, 1, noise.global_burst_rate_hz / fps, noise.burst_mean_frames)[:, :, None]
     if noise.blur_max_drop > 0.0 and n > 1:
         speed_px = np.linalg.norm(np.gradient(uv, axis=0), axis=-1) * fps  # pixels per second
         blur_px = speed_px * noise.exposure_s
         p_blur = np.clip((blur_px - noise.blur_free_px) / noise.blur_scale_px, 0.0, noise.blur_max_drop)
-        lost |= rng.random((n, 2, 3)) < p_blur
+        lost |= rng.random((n, *VISIBLE_SHAPE)) < p_blur
     visible = in_view & ~lost
 
     # RealSense-like noise on what was found: pixel noise, depth sigma ~ z**2, rare outliers.

@@ -36,12 +36,14 @@ from typing import NamedTuple
 import numpy as np
 
 from kinematics.geometry_np import invert_transform, transform_points
-from llt_jax._camera import project, unproject
-from llt_jax._markers import DEFAULT_COLOURS, MarkerColour, shoe_shape
+from llt_jax.camera import Intrinsics, project, unproject
+from llt_jax.markers import DEFAULT_LAYOUT, VISIBLE_SHAPE, MarkerColour, shoe_shape
 from training.sim.depth_noise import depth_camera
 from training.sim.observe import SHANK_RADIUS_M, THIGH_RADIUS_M
 from training.sim.raycast import Hits, Scene, cast_floor, cast_foot, cast_legs, depth_of
 from training.sim.shading import exposure_gain, floor_texture, hsv_rgb, shade
+
+_N_COLOURS = int(np.prod(VISIBLE_SHAPE))  # one colour per marker, in (foot, marker) order
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,8 +52,8 @@ class RenderConfig:
 
     marker_radius: float = 0.012
     """Sphere radius of each marker, metres."""
-    colours: tuple[MarkerColour, ...] = DEFAULT_COLOURS
-    """Marker colours in (foot, marker) order, 6 entries (`llt_jax.DEFAULT_COLOURS`)."""
+    colours: tuple[MarkerColour, ...] = DEFAULT_LAYOUT.colours
+    """Marker colours in (foot, marker) order, 6 entries (the marker layout's, `DEFAULT_LAYOUT.colours`)."""
     exposure_s: float = 0.012
     """Colour exposure time; 0 turns motion blur off."""
     blur_free_px: float = 1.5
@@ -171,7 +173,7 @@ def _foot_motion(scene: Scene, geo, i: int, f: int, half: float):
     zmin = float(min(e[:, 2].min() for e in ends))
     if not np.isfinite(motion) or zmin <= 0.05:
         return 0.0, None
-    pad = K[0] * 0.2 / zmin
+    pad = K.fx * 0.2 / zmin
     x0, x1 = int(max(0, pts[:, 0].min() - pad)), int(min(scene.shape[1], pts[:, 0].max() + pad))
     y0, y1 = int(max(0, pts[:, 1].min() - pad)), int(min(scene.shape[0], pts[:, 1].max() + pad))
     if x0 >= x1 or y0 >= y1:
@@ -241,10 +243,13 @@ def render_frames(
     session: Mapping[str, np.ndarray], config: RenderConfig = RenderConfig()
 ) -> Iterator[RenderedFrame]:
     """Render every frame of `session` (see the module docstring), one at a time."""
-    if len(config.colours) != 6:
-        raise ValueError(f"RenderConfig.colours must hold 6 marker colours, got {len(config.colours)}")
+    if len(config.colours) != _N_COLOURS:
+        raise ValueError(
+            f"RenderConfig.colours must hold {_N_COLOURS} marker colours, got {len(config.colours)}"
+        )
     rng = np.random.default_rng(config.seed)
-    K = session["intrinsics"].astype(np.float64)
+    marker_rgb = np.stack([hsv_rgb(c.hue, c.saturation, c.value) for c in config.colours])
+    K = Intrinsics.of(session["intrinsics"], "render_frames: session['intrinsics']")
     w, h = (int(v) for v in session["image_size"])
     depth_range = session["depth_range"].astype(np.float64)
     fps = float(session["fps"])
@@ -272,7 +277,7 @@ def render_frames(
         texture=floor_texture(rng, config.colours).astype(np.float32),
         tex_scale=1024 / config.floor_texture_m,
         shoe=np.stack(shapes),
-        marker_rgb=np.stack([hsv_rgb(c.hue, c.saturation, c.value) for c in config.colours]).reshape(2, 3, 3),
+        marker_rgb=marker_rgb.reshape(*VISIBLE_SHAPE, 3),  # (foot, marker, rgb)
         shoe_rgb=np.stack([shoe, shoe]),
         trouser_rgb=trouser_palette[rng.integers(len(trouser_palette))],
     )
@@ -280,7 +285,7 @@ def render_frames(
     n_steps = max(1, int(duration / 4.0))
     steps = np.stack([times[0] + rng.uniform(0, duration, n_steps), rng.uniform(0.75, 1.3, n_steps)], -1)
     light_phase = rng.uniform(0, 2 * np.pi)
-    vignette = (1.0 - 0.25 * (((u - K[2]) / w) ** 2 + ((v - K[3]) / h) ** 2))[..., None].astype(np.float32)
+    vignette = (1.0 - 0.25 * (((u - K.cx) / w) ** 2 + ((v - K.cy) / h) ** 2))[..., None].astype(np.float32)
     for i in range(len(times)):
         t = times[i]
         ang = light_phase + (0.15 * t if config.lighting_changes else 0.0)
@@ -303,9 +308,11 @@ def render_frames(
             config.depth_edge_width,
             config.depth_dropout,
         )
-        counts = np.bincount(obj[obj >= 0].astype(np.int64).ravel(), minlength=6)[:6].reshape(2, 3)
+        counts = np.bincount(obj[obj >= 0].astype(np.int64).ravel(), minlength=_N_COLOURS)[
+            :_N_COLOURS
+        ].reshape(VISIBLE_SHAPE)
         zc = np.maximum(geo["markers"][i, ..., 2], 1e-6)
-        disc = np.pi * (np.sqrt(K[0] * K[1]) * config.marker_radius / zc) ** 2 * (zc > 0)
+        disc = np.pi * (np.sqrt(K.fx * K.fy) * config.marker_radius / zc) ** 2 * (zc > 0)
         yield RenderedFrame(colour, depth, counts.astype(np.int32), disc.astype(np.float32))
 
 
