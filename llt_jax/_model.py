@@ -358,7 +358,11 @@ def make_apply(graphdef: nnx.GraphDef) -> ApplyFn:
     """The pure inference function of a split module: `apply_fn(params, features, visible)`."""
 
     def apply_fn(
-        params: Any, features: Array, visible: Array, inputs: ModelInputs | None = None, last_only: bool = False
+        params: Any,
+        features: Array,
+        visible: Array,
+        inputs: ModelInputs | None = None,
+        last_only: bool = False,
     ) -> Array:
         return nnx.merge(graphdef, nnx.State(params))(features, visible, inputs, last_only=last_only)
 

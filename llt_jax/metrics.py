@@ -20,6 +20,6 @@ from ._metrics import avatar_metrics as avatar_metrics
 from ._metrics import class_metrics as class_metrics
 from ._metrics import combine_avatar as combine_avatar
 from ._metrics import combine_trajectories as combine_trajectories
-from ._metrics import integrate as integrate
 from ._metrics import trajectory_metrics as trajectory_metrics
 from ._metrics import true_stances as true_stances
+from ._trajectory import integrate_labels_np as integrate_labels_np

@@ -18,16 +18,13 @@ OURS = ("llt_jax", "kinematics", "training")
 # TODO: issue 24 moves: these files are being moved or rewritten in other branches; each still imports a
 # private module of another package. Empty this list as they land.
 ALLOWED = {
-    "training/app/outputs/",  # the whole folder (becomes llt_jax.outputs)
     "training/app/live.py",
     "training/app/commands/live.py",
     "training/app/commands/track.py",
     "training/app/recording_session.py",
     "training/app/track.py",
     "training/data/session.py",
-    # These two benchmarks time and patch the tracker's and the model's internals (private step parts,
-    # `_model.Block.__call__`), which the tracker rewrite replaces; they follow it.
-    "benchmarks/step_profile.py",
+    # This benchmark patches the model's internals (`_model.Block.__call__`) to time latency ideas.
     "benchmarks/model_ideas.py",
 }
 

@@ -88,7 +88,9 @@ def test_a_new_stage_is_inserted_without_touching_the_library(session, tracker):
     assert int(state.stages["no_turn"]) == 90
     yaw = np.asarray(kin.geometry.yaw_of(batch.T_world_waist[:, :3, :3]))
     np.testing.assert_allclose(yaw, 0.0, atol=1e-6)  # the trunk never turns
-    assert np.abs(np.asarray(kin.geometry.yaw_of(base.T_world_waist[:, :3, :3]))).max() > 1e-3  # ... where it did
+    assert (
+        np.abs(np.asarray(kin.geometry.yaw_of(base.T_world_waist[:, :3, :3]))).max() > 1e-3
+    )  # ... where it did
     np.testing.assert_allclose(np.stack([o.T_world_waist for o in stream]), batch.T_world_waist, atol=1e-4)
 
 

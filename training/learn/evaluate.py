@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from kinematics import atomic_path
+from llt_jax import integrate_labels_np
 from llt_jax.markers import MARKERS_SHAPE, VISIBLE_SHAPE
 from llt_jax.metrics import (
     CLASSES,
@@ -29,7 +30,6 @@ from llt_jax.metrics import (
     combine_trajectories,
     trajectory_metrics,
 )
-from llt_jax import integrate_labels_np
 from llt_jax.model import LLTConfig
 
 BUCKET = 1024
