@@ -80,6 +80,13 @@ class Tracker:
         check_names(stages)
         return dataclasses.replace(self, stages=stages)
 
+    def replace(self, new: Stage) -> Tracker:
+        """This tracker with the stage of `new`'s name replaced by `new` (another model, other settings)."""
+        i = find(self.stages, new.name)
+        if i is None:
+            raise ValueError(f"no stage {new.name!r} to replace in {[s.name for s in self.stages]}")
+        return dataclasses.replace(self, stages=(*self.stages[:i], new, *self.stages[i + 1 :]))
+
     def without(self, *names: str) -> Tracker:
         """This tracker without the named stages (their outputs take their defaults: see `TrackerFrame`)."""
         return dataclasses.replace(self, stages=tuple(s for s in self.stages if s.name not in names))

@@ -378,12 +378,15 @@ def test_a_rate_input_model_gets_the_cameras_frame_interval_in_step_and_batch():
     expected = {15.0: 2.0, 25.0: 1.2, 30.0: 1.0, 60.0: 1.0}
     for fps, interval in expected.items():
         t = L.make_tracker(s["template"], s["T_waist_camera"], fps=fps, model=(apply_fn, params, config))
-        assert t.model_rate and t.frame_interval == pytest.approx(interval)
+        assert t.stage("llt").frame_interval == pytest.approx(interval)
     tracker = L.make_tracker(s["template"], s["T_waist_camera"], fps=15.0, model=(apply_fn, params, config))
     labels, batch = _step_and_batch_labels(tracker, s)
     np.testing.assert_allclose(labels, batch.labels, atol=2e-5)
     args = (s["markers"], s["marker_visible"], s["floor_normal_camera"])
     without = L.track_batch(
-        dataclasses.replace(tracker, model_rate=False), *args, s["timestamps"], legs=False
+        tracker.replace(dataclasses.replace(tracker.stage("llt"), frame_interval=None)),
+        *args,
+        s["timestamps"],
+        legs=False,
     )
     assert np.abs(np.asarray(without.labels) - np.asarray(batch.labels)).max() > 1e-4
