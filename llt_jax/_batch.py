@@ -9,6 +9,7 @@ tests/test_imu.py check it against `tracker_step`.
 from __future__ import annotations
 
 import functools
+from collections.abc import Mapping
 
 import jax
 import jax.numpy as jnp
@@ -24,8 +25,11 @@ LEG_STAGES = (Extrapolate, PlantFeet, LegIk)
 
 
 @functools.partial(jax.jit, static_argnames=("chunk",))
-def _batch(tracker: Tracker, markers, marker_visible, normals, times, imu_samples, imu_mask, chunk: int):
+def _batch(
+    tracker: Tracker, markers, marker_visible, normals, times, imu_samples, imu_mask, inputs, chunk: int
+):
     signals = {
+        **inputs,
         "markers": markers,
         "marker_visible": marker_visible,
         "floor_normal_camera": normals,
@@ -44,6 +48,7 @@ def track_batch(
     timestamps: ArrayLike,
     *,
     imu: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
+    inputs: Mapping[str, ArrayLike] | None = None,
     chunk: int = 256,
     legs: bool = True,
 ) -> TrackerFrame:
@@ -53,7 +58,8 @@ def track_batch(
     `imu`: `(imu_time (K,), gyro (K, 3), accel (K, 3))` on the timestamps' clock, for a tracker with IMU
     (None: no sample at all; each frame gets the samples after the previous frame, `pack_session_imu`).
     `chunk` windows go through the LLT together (memory: chunk x N x 2 x 9 floats). `legs=False` skips
-    the feet, their contact lock and the leg IK (the neutral stance is returned): the trunk only."""
+    the feet, their contact lock and the leg IK (the neutral stance is returned): the trunk only. `inputs`:
+    more signals by name with a leading time axis (T, ...), for a stage of your own that reads them."""
     markers, marker_visible, normals = check_frame(markers, marker_visible, floor_normal_camera)
     if markers.ndim != 4:
         raise ValueError(f"markers must be (T, 2, 3, 3) for a batch, got {markers.shape}")
@@ -87,5 +93,6 @@ def track_batch(
         jnp.asarray(times - times[0], jnp.float32),
         samples,
         mask,
+        {} if inputs is None else {k: jnp.asarray(v) for k, v in inputs.items()},
         chunk,
     )

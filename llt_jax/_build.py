@@ -13,6 +13,7 @@ import kinematics as kin
 
 from ._camera import CAMERA_FPS
 from ._imu import N_IMU, imu_lever
+from ._markers import MARKERS_SHAPE, shape_text
 from ._model import N_FEATURES, load_model
 from ._tracker import Tracker
 from .stages import (
@@ -59,6 +60,31 @@ def _imu_stages(T_waist_camera: np.ndarray, T_camera_imu: ArrayLike, fps: float)
     )
 
 
+def _check_inputs(template, T_waist_camera, fps, imu_turn, contact_config):
+    """make_tracker's arguments checked on the host: (template, T_waist_camera as float32, and as float64
+    of those float32 values)."""
+    template = jnp.asarray(template, jnp.float32)
+    if template.shape != MARKERS_SHAPE:
+        raise ValueError(
+            f"template must be {shape_text(*MARKERS_SHAPE)} (foot, marker, xyz), got {template.shape}"
+        )
+    if not np.all(np.isfinite(np.asarray(template))):
+        raise ValueError(
+            f"template holds a value that is not finite (NaN or infinity): {np.asarray(template)}"
+        )
+    T_waist_camera = jnp.asarray(T_waist_camera, jnp.float32)
+    T_wc = _check_rigid("T_waist_camera", T_waist_camera)  # float64 of the float32 mount the stages use
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be a positive number of frames per second, got {fps}")
+    if imu_turn not in ("auto", "gyro", "model", "blend"):
+        raise ValueError(f"imu_turn must be 'auto', 'gyro', 'model' or 'blend', got {imu_turn!r}")
+    if contact_config is not None and not isinstance(contact_config, kin.ContactConfig):
+        raise ValueError(
+            f"contact_config must be a kinematics.ContactConfig, got {type(contact_config).__name__}"
+        )
+    return template, T_waist_camera, T_wc
+
+
 def make_tracker(
     template: ArrayLike,
     T_waist_camera: ArrayLike,
@@ -101,29 +127,14 @@ def make_tracker(
       reach_feet: with `plant_feet`, raise a held foot's IK target into the leg's reach where the lock
         moved it beyond (see `stages.PlantFeet`).
     """
-    template = jnp.asarray(template, jnp.float32)
-    if template.shape != (2, 3, 3):
-        raise ValueError(f"template must be (2, 3, 3) (foot, marker, xyz), got {template.shape}")
-    if not np.all(np.isfinite(np.asarray(template))):
-        raise ValueError(
-            f"template holds a value that is not finite (NaN or infinity): {np.asarray(template)}"
-        )
-    T_waist_camera = jnp.asarray(T_waist_camera, jnp.float32)
-    T_wc = _check_rigid("T_waist_camera", T_waist_camera)  # float64 of the float32 mount the stages use
-    if not (np.isfinite(fps) and fps > 0):
-        raise ValueError(f"fps must be a positive number of frames per second, got {fps}")
+    # Over 80 lines with its docstring (every option documented); the body assembles the chain in order.
+    template, T_waist_camera, T_wc = _check_inputs(template, T_waist_camera, fps, imu_turn, contact_config)
     model_fps = float(CAMERA_FPS if model_fps is None else model_fps)
     upsample, downsample = resampling(fps, model_fps)
     if upsample == downsample == 1:
         model_fps = float(fps)  # frame for slot: the turn per frame times the data's rate
     skeleton = kin.template_skeleton() if skeleton is None else skeleton
     apply_fn, params, config = load_model() if model is None else model
-    if imu_turn not in ("auto", "gyro", "model", "blend"):
-        raise ValueError(f"imu_turn must be 'auto', 'gyro', 'model' or 'blend', got {imu_turn!r}")
-    if contact_config is not None and not isinstance(contact_config, kin.ContactConfig):
-        raise ValueError(
-            f"contact_config must be a kinematics.ContactConfig, got {type(contact_config).__name__}"
-        )
     model_imu = bool(getattr(config, "imu", False))
     n = int(config.window)
     window = dict(length=n, upsample=upsample, downsample=downsample)

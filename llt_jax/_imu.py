@@ -157,6 +157,8 @@ def imu_step(
     previous frame (0 for the first), `R_waist_imu` (3, 3) from IMU to waist coordinates
     (`(T_waist_camera @ T_camera_imu)[:3, :3]`), `nominal_dt` 1 / fps, `lever` (3,) the IMU's position
     relative to the waist's origin in IMU axes (`imu_lever`)."""
+    # Over 80 lines on purpose: one filter in the four numbered steps of the module's docstring, which share
+    # the frame's masked samples and their means; split, they would pass a dozen arrays between them.
     # rows not valid, or not finite, are missing: zeroed, so nothing of theirs reaches the state
     mask = mask & jnp.all(jnp.isfinite(samples), axis=-1)
     samples = jnp.where(mask[:, None], samples, 0.0)

@@ -293,6 +293,8 @@ def fit_feet(
     Returns:
       `FootFit`; everything finite for every input, with finite gradients with respect to `markers`.
     """
+    # Over 80 lines on purpose: one structure-of-arrays program (validity, the 3-marker Kabsch, the 2-marker
+    # planar fit, the residual check, the choice), each section marked, sharing the per-marker arrays.
     markers = jnp.asarray(markers)
     dtype = markers.dtype if jnp.issubdtype(markers.dtype, jnp.floating) else jnp.float32
     markers = markers.astype(dtype)

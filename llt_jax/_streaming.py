@@ -78,11 +78,12 @@ class StreamingTracker:
         self._vision_state = state
 
     def push_markers(
-        self, markers, marker_visible, floor_normal_camera, timestamp: float, imu: Any = None
+        self, markers, marker_visible, floor_normal_camera, timestamp: float, imu: Any = None, inputs=None
     ) -> TrackerFrame | None:
         """One frame of markers (2, 3, 3), visibility (2, 3), floor normal (3,) and its timestamp; for a
         tracker with IMU, `imu`: the IMU samples that came with the frame (a `recording.ImuSamples` or a
         `(time (K,), gyro (K, 3), accel (K, 3))` tuple on the timestamps' clock; None: none came).
+        `inputs`: more of the frame's signals by name, for a stage of your own (`tracker_step`).
 
         Returns the frame's `TrackerFrame` (JAX arrays), or None for a frame whose timestamp is earlier
         than the last one's (it is dropped and counted in `dropped`; an equal timestamp is a zero step)."""
@@ -112,7 +113,10 @@ class StreamingTracker:
                 pending = [tuple(np.concatenate([p[k] for p in parts]) for k in range(3))]
             extra = self._imu_packer.pack(timestamp, *(pending[0] if pending else (None, None, None)))
         self.state, out = self._step(
-            self.state, *canonical(markers, marker_visible, floor_normal_camera, t), *extra
+            self.state,
+            *canonical(markers, marker_visible, floor_normal_camera, t),
+            *extra,
+            inputs=None if inputs is None else {k: np.asarray(v) for k, v in inputs.items()},
         )
         return out
 

@@ -27,6 +27,7 @@ recording at once (`stages.run_batch`), and gives the same trajectory as steppin
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from typing import Any, NamedTuple
 
 import jax
@@ -38,6 +39,7 @@ from jax.typing import ArrayLike
 import kinematics as kin
 
 from ._imu import MAX_IMU_SAMPLES
+from ._markers import MARKERS_SHAPE, VISIBLE_SHAPE, shape_text
 from .stages import ImuFusion, Llt, Stage, Trunk, run_step
 from .stages._base import check_names, find, init_states
 from .stages._imu import imu_valid
@@ -225,8 +227,10 @@ def _step(
     time,
     imu_samples=None,
     imu_mask=None,
+    inputs=None,
 ):
     signals = {
+        **({} if inputs is None else inputs),
         "markers": markers,
         "marker_visible": jnp.asarray(marker_visible, bool),
         "floor_normal_camera": floor_normal_camera,
@@ -251,11 +255,13 @@ def tracker_step(
     time: ArrayLike,
     imu_samples: ArrayLike | None = None,
     imu_mask: ArrayLike | None = None,
+    inputs: Mapping[str, ArrayLike] | None = None,
 ) -> tuple[TrackerState, TrackerFrame]:
     """One frame: markers (2, 3, 3) in the camera frame, their visibility (2, 3), the floor normal (3,)
     in the camera frame (NaN when unknown: the mount's is used) and the timestamp (seconds); for a
     tracker with IMU, the frame's IMU samples (`MAX_IMU_SAMPLES`, 8) and their mask (`llt_jax.ImuPacker`
-    packs them; None: no sample this frame).
+    packs them; None: no sample this frame). `inputs`: more of the frame's signals by name, for a stage
+    of your own that reads them (a headset's pose, another sensor: `Tracker.insert`).
 
     Returns the new state and this frame's `TrackerFrame`. Jitted; the shapes never change, so it
     compiles once per `Tracker`.
@@ -265,6 +271,7 @@ def tracker_step(
         state,
         *canonical(markers, marker_visible, floor_normal_camera, time),
         *imu_arguments(tracker, imu_samples, imu_mask),
+        inputs=None if inputs is None else {k: jnp.asarray(v) for k, v in inputs.items()},
     )
 
 
@@ -306,9 +313,10 @@ def check_frame(markers, marker_visible, floor_normal_camera):
     markers = jnp.asarray(markers, jnp.float32)
     marker_visible = jnp.asarray(marker_visible, bool)
     normal = jnp.asarray(floor_normal_camera, jnp.float32)
-    if markers.shape[-3:] != (2, 3, 3) or marker_visible.shape != markers.shape[:-1]:
+    if markers.shape[-3:] != MARKERS_SHAPE or marker_visible.shape != markers.shape[:-1]:
         raise ValueError(
-            f"markers must be (..., 2, 3, 3) and marker_visible (..., 2, 3); got {markers.shape} and "
+            f"markers must be {shape_text('...', *MARKERS_SHAPE)} and marker_visible "
+            f"{shape_text('...', *VISIBLE_SHAPE)}; got {markers.shape} and "
             f"{marker_visible.shape}"
         )
     if normal.shape[-1:] != (3,):

@@ -129,3 +129,40 @@ def test_the_numpy_integration_is_the_jax_one():
         p,
         atol=1e-9,
     )
+
+
+@stages.stage
+class Compass(stages.Stateless):
+    """A sensor of one's own: a measured heading per frame (the frame's `compass` input), which the trunk
+    follows up to its offset where it is valid (as it follows a gyro's)."""
+
+    name = "compass"
+
+    def __call__(self, signals):
+        return {**signals, "heading": (signals["compass"], signals["compass"] > -10.0)}
+
+
+def test_a_new_sensor_stage_gets_its_own_inputs_in_the_step_and_the_batch(session, tracker):
+    markers, visible, normals, times = _inputs(session, 60)
+    compass = np.where(np.arange(60) < 30, -20.0, 0.25 * (times - times[0])).astype(
+        np.float32
+    )  # valid from 30
+    with_compass = tracker.insert(Compass(), before="trunk")
+    batch = L.track_batch(with_compass, markers, visible, normals, times, inputs={"compass": compass})
+    state = L.init_state(with_compass)
+    stream = []
+    for i in range(60):
+        state, out = L.tracker_step(
+            with_compass,
+            state,
+            markers[i],
+            visible[i],
+            normals[i],
+            times[i] - times[0],
+            inputs={"compass": compass[i]},
+        )
+        stream.append(np.asarray(out.T_world_waist))
+    np.testing.assert_allclose(np.stack(stream), batch.T_world_waist, atol=1e-4)
+    yaw = np.unwrap(np.asarray(kin.geometry.yaw_of(batch.T_world_waist[:, :3, :3])))
+    turned = yaw[30:] - yaw[30]  # from frame 30 the heading turns as the compass does
+    np.testing.assert_allclose(turned, compass[30:] - compass[30], atol=1e-5)
