@@ -41,9 +41,8 @@ class ImuFusion(Stage):
             "normal": jnp.where(imu.valid[..., None], up_camera, signals["normal"]),
         }
 
-    def update(self, state: ImuState, signals: Signals) -> tuple[ImuState, Signals]:
-        state, imu = imu_step(
-            state,
+    def _inputs(self, signals: Signals) -> tuple:
+        return (
             signals["imu_samples"],
             signals["imu_mask"],
             signals["dt"],
@@ -51,18 +50,13 @@ class ImuFusion(Stage):
             self.nominal_dt,
             self.lever,
         )
+
+    def update(self, state: ImuState, signals: Signals) -> tuple[ImuState, Signals]:
+        state, imu = imu_step(state, *self._inputs(signals))
         return state, self._signals(signals, imu)
 
     def batch(self, signals: Signals, chunk: int) -> Signals:
-        imu = imu_frames(
-            signals["imu_samples"],
-            signals["imu_mask"],
-            signals["dt"],
-            self.R_waist_imu,
-            self.nominal_dt,
-            self.lever,
-        )
-        return self._signals(signals, imu)
+        return self._signals(signals, imu_frames(*self._inputs(signals)))
 
 
 @stage
