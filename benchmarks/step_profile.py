@@ -2,8 +2,8 @@
 
     .venv/bin/python benchmarks/step_profile.py [--calls 2000] [--rounds 5]
 
-Each stage of the tracker's chain (`llt_jax.stages`: clock, floor, fits, window, llt, trunk, extrapolate,
-plant_feet, ik) is jitted on its own (its `update`, with the stage's arrays as constants as
+Each stage of the vision-only tracker's chain (`llt_jax.stages`: clock, floor, fits, window, llt, trunk,
+extrapolate, plant_feet, ik) is jitted on its own (its `update`, with the stage's arrays as constants as
 `StreamingTracker` does, on the state and the signals it gets in a warm step), and called on the same
 frame over and over (the result fetched to the host each time, as a live loop does); `dispatch` is a
 jitted function that returns the state it is given (the overhead of a call that takes and returns the
@@ -101,8 +101,8 @@ def main() -> int:
     print(
         f"step {figures['step_ms']:.3f} ms; its stages jitted apart: "
         + ", ".join(f"{k} {figures[k + '_ms']:.3f}" for k in names)
-        + f" (sum {figures['stages_sum_ms']:.3f}; each includes its call's own overhead, which grows with the "
-        f"arrays passed: returning the whole state costs {figures['dispatch_ms']:.3f}); "
+        + f" (sum {figures['stages_sum_ms']:.3f}; each includes its call's own overhead, which grows with "
+        f"the arrays passed: returning the whole state costs {figures['dispatch_ms']:.3f}); "
         f"the step's HLO: {figures['step_fusions']} fusions in {figures['step_instructions']} instructions"
     )
     print(json.dumps(figures))

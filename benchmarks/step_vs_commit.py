@@ -92,9 +92,10 @@ def main() -> int:
         figures[f"step_ms_{key}_other"] = med("other", key)
         figures[f"ratio_{key}"] = figures[f"step_ms_{key}_this"] / figures[f"step_ms_{key}_other"]
     print(
-        f"per-frame step, median of {args.rounds} rounds: vision {figures['step_ms_vision_this']:.3f} ms against "
-        f"{figures['step_ms_vision_other']:.3f} ms ({figures['ratio_vision']:.3f}x); with IMU "
-        f"{figures['step_ms_imu_this']:.3f} against {figures['step_ms_imu_other']:.3f} ms ({figures['ratio_imu']:.3f}x)"
+        f"per-frame step, median of {args.rounds} rounds: vision {figures['step_ms_vision_this']:.3f} ms "
+        f"against {figures['step_ms_vision_other']:.3f} ms ({figures['ratio_vision']:.3f}x); with IMU "
+        f"{figures['step_ms_imu_this']:.3f} against {figures['step_ms_imu_other']:.3f} ms "
+        f"({figures['ratio_imu']:.3f}x)"
     )
     print(json.dumps(figures))
     return 0

@@ -17,7 +17,7 @@ import numpy as np
 from jax.typing import ArrayLike
 
 from ._imu import MAX_IMU_SAMPLES, pack_session_imu
-from ._tracker import Tracker, TrackerFrame, check_frame, frame_of
+from ._tracker import Tracker, TrackerFrame, check_frame, extra_inputs, frame_of
 from .stages import Extrapolate, LegIk, PlantFeet, run_batch
 
 LEG_STAGES = (Extrapolate, PlantFeet, LegIk)
@@ -38,6 +38,14 @@ def _batch(
     if imu_samples is not None:
         signals["imu_samples"], signals["imu_mask"] = imu_samples, imu_mask
     return frame_of(tracker, run_batch(tracker.stages, signals, chunk))
+
+
+def _batch_inputs(inputs, T: int) -> dict:
+    inputs = extra_inputs(inputs) or {}
+    for k, v in inputs.items():
+        if v.ndim == 0 or v.shape[0] != T:
+            raise ValueError(f"inputs[{k!r}] must have one row per frame ({T}, ...), got {v.shape}")
+    return inputs
 
 
 def track_batch(
@@ -93,6 +101,6 @@ def track_batch(
         jnp.asarray(times - times[0], jnp.float32),
         samples,
         mask,
-        {} if inputs is None else {k: jnp.asarray(v) for k, v in inputs.items()},
+        _batch_inputs(inputs, T),
         chunk,
     )

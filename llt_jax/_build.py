@@ -30,9 +30,7 @@ from .stages import (
     Window,
     resampling,
 )
-
-LEG_REACH = 0.995
-"""A held ankle is kept within this fraction of the thigh plus the shank from its hip."""
+from .stages._legs import LEG_REACH
 
 
 def _check_rigid(name: str, value: ArrayLike) -> np.ndarray:
@@ -46,7 +44,7 @@ def _check_rigid(name: str, value: ArrayLike) -> np.ndarray:
     return T
 
 
-def _imu_stages(T_waist_camera: np.ndarray, T_camera_imu: ArrayLike, fps: float) -> ImuFusion:
+def _imu_fusion(T_waist_camera: np.ndarray, T_camera_imu: ArrayLike, fps: float) -> ImuFusion:
     T_ci = np.asarray(T_camera_imu, np.float64)
     if T_ci.shape != (4, 4) or not np.all(np.isfinite(T_ci)):
         raise ValueError(f"T_camera_imu must be a finite (4, 4) transform, got {T_ci.shape}")
@@ -138,10 +136,9 @@ def make_tracker(
     model_imu = bool(getattr(config, "imu", False))
     n = int(config.window)
     window = dict(length=n, upsample=upsample, downsample=downsample)
-    frame_interval = upsample / downsample if upsample > downsample else 1.0
     Ts_neutral = kin.foot_poses(skeleton, skeleton.q_neutral).astype(jnp.float32)
     sole = jnp.mean(skeleton.points_foot[..., 2])
-    imu = None if T_camera_imu is None else _imu_stages(T_wc, T_camera_imu, fps)
+    imu = None if T_camera_imu is None else _imu_fusion(T_wc, T_camera_imu, fps)
 
     stages: list = [Clock(), Floor(T_waist_camera=T_waist_camera)]
     stages += [imu] if imu is not None else []
@@ -163,9 +160,8 @@ def make_tracker(
             params=params,
             model_fps=jnp.asarray(model_fps, jnp.float32),
             apply_fn=apply_fn,
-            imu=model_imu,
-            frame_interval=frame_interval if getattr(config, "rate_input", False) else None,
-            window=n,
+            config=config,
+            frame_interval=upsample / downsample if upsample > downsample else 1.0,
         )
     )
     if imu is not None:

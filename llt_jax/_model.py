@@ -58,10 +58,11 @@ class ModelInputs(NamedTuple):
     def for_model(self, config: LLTConfig) -> ModelInputs:
         """Only the streams a model of `config` takes (the others dropped, so a jitted caller does not
         trace them)."""
+        imu = getattr(config, "imu", False)
         return ModelInputs(
-            imu=self.imu if config.imu else None,
-            imu_valid=self.imu_valid if config.imu else None,
-            frame_interval=self.frame_interval if config.rate_input else None,
+            imu=self.imu if imu else None,
+            imu_valid=self.imu_valid if imu else None,
+            frame_interval=self.frame_interval if getattr(config, "rate_input", False) else None,
         )
 
 

@@ -1,8 +1,8 @@
 """`StreamingTracker`: the tracker's step for live use, with the host-side bookkeeping around it.
 
 It holds the state, takes timestamps in any epoch, packs each frame's IMU samples (`llt_jax._imu.ImuPacker`)
-and runs the OpenCV front end for raw RGB-D frames; the step itself is the tracker's chain of stages (`llt_jax._tracker._step`), jitted
-with the tracker's arrays as constants (`_constant_step`).
+and runs the OpenCV front end for raw RGB-D frames; the step itself is the tracker's chain of stages
+(`llt_jax._tracker._step`), jitted with the tracker's arrays as constants (`_constant_step`).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import jax
 import numpy as np
 
 from ._imu import ImuPacker
-from ._tracker import Tracker, TrackerFrame, _step, canonical, init_state
+from ._tracker import Tracker, TrackerFrame, _step, canonical, extra_inputs, init_state
 
 
 def _constant_step(tracker: Tracker) -> Callable:
@@ -116,7 +116,7 @@ class StreamingTracker:
             self.state,
             *canonical(markers, marker_visible, floor_normal_camera, t),
             *extra,
-            inputs=None if inputs is None else {k: np.asarray(v) for k, v in inputs.items()},
+            inputs=extra_inputs(inputs),
         )
         return out
 

@@ -40,13 +40,16 @@ import kinematics as kin
 
 from ._imu import MAX_IMU_SAMPLES
 from ._markers import MARKERS_SHAPE, VISIBLE_SHAPE, shape_text
-from .stages import ImuFusion, Llt, Stage, Trunk, run_step
+from .stages import ImuFusion, Stage, run_step
 from .stages._base import check_names, find, init_states
 from .stages._imu import imu_valid
 
+CORE_STAGES = ("clock", "floor", "fits", "window", "llt", "trunk")
+"""The stages every chain has (`TrackerFrame` is read off what they write)."""
+
 
 @jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)
 class Tracker:
     """Everything constant over a recording: the chain of stages (the model, the shoe template, the mount,
     the sensors) and the body.
@@ -58,7 +61,9 @@ class Tracker:
     stages: tuple[Stage, ...]
     """The per-frame pipeline in order (`llt_jax.stages`)."""
     skeleton: kin.Skeleton
-    """The leg chain (the avatar's forward kinematics)."""
+    """The leg chain (the avatar's forward kinematics; the `ik` stage solves on the same). The mount and
+    the body are copied into the stages that use them: to change either, build a new tracker
+    (`make_tracker`)."""
     Ts_neutral: Array
     """Shape: (2, 4, 4). Foot frames of the neutral stance in the waist frame (where lost feet settle)."""
     fps: Array
@@ -90,7 +95,18 @@ class Tracker:
         return dataclasses.replace(self, stages=(*self.stages[:i], new, *self.stages[i + 1 :]))
 
     def without(self, *names: str) -> Tracker:
-        """This tracker without the named stages (their outputs take their defaults: see `TrackerFrame`)."""
+        """This tracker without the named stages. The leg stages (`extrapolate`, `plant_feet`, `ik`) and
+        the sensors' may go (what they would write takes its default: see `TrackerFrame`); the chain's
+        core (`clock`, `floor`, `fits`, `window`, `llt`, `trunk`) may not."""
+        present = {s.name for s in self.stages}
+        unknown = [n for n in names if n not in present]
+        if unknown:
+            raise ValueError(f"no stage {unknown[0]!r} in {[s.name for s in self.stages]}")
+        core = [n for n in names if n in CORE_STAGES]
+        if core:
+            raise ValueError(
+                f"the stage {core[0]!r} is part of every chain; replace it instead (Tracker.replace)"
+            )
         return dataclasses.replace(self, stages=tuple(s for s in self.stages if s.name not in names))
 
     # What callers read of the stages.
@@ -112,16 +128,17 @@ class Tracker:
     @property
     def waist_height(self) -> Array:
         """Shape: (). Height of the waist above the floor when standing (metres)."""
-        return self._one(Trunk).waist_height
+        return self.stage("trunk").waist_height
 
     @property
     def model_fps(self) -> Array:
         """Shape: (). The rate the model's window runs at: its turn per window slot times this is rad/s."""
-        return self._one(Llt).model_fps
+        return self.stage("llt").model_fps
 
     @property
     def window(self) -> int:
-        return self._one(Llt).window
+        """N, the model's window (slots)."""
+        return self.stage("window").length
 
     @property
     def upsample(self) -> int:
@@ -132,12 +149,6 @@ class Tracker:
     def downsample(self) -> int:
         """q of `resampling`."""
         return self.stage("window").downsample
-
-    def _one(self, kind: type) -> Any:
-        found = [s for s in self.stages if isinstance(s, kind)]
-        if len(found) != 1:
-            raise ValueError(f"this tracker has {len(found)} {kind.__name__} stages, not one")
-        return found[0]
 
 
 class TrackerState(NamedTuple):
@@ -271,7 +282,7 @@ def tracker_step(
         state,
         *canonical(markers, marker_visible, floor_normal_camera, time),
         *imu_arguments(tracker, imu_samples, imu_mask),
-        inputs=None if inputs is None else {k: jnp.asarray(v) for k, v in inputs.items()},
+        inputs=extra_inputs(inputs),
     )
 
 
@@ -292,6 +303,33 @@ def imu_arguments(tracker: Tracker, samples, mask) -> tuple:
             "imu_mask must mark the first rows (the samples in use come first, as ImuPacker packs)"
         )
     return samples, mask
+
+
+FRAME_INPUTS = ("markers", "marker_visible", "floor_normal_camera", "time", "imu_samples", "imu_mask")
+"""The signals the step and the batch are given; `inputs=` may not reuse these names."""
+
+
+def extra_inputs(inputs: Mapping[str, ArrayLike] | None) -> dict[str, Any] | None:
+    """`inputs=` of the step, the stream and the batch with fixed dtypes (floats float32, integers int32,
+    no weak types, as `canonical`), so that a Python float or a float64 array reach the compiled program
+    as the same types frame after frame."""
+    if inputs is None:
+        return None
+    taken = [k for k in inputs if k in FRAME_INPUTS]
+    if taken:
+        raise ValueError(
+            f"inputs: {taken[0]!r} is one of the tracker's own inputs {FRAME_INPUTS}; name it otherwise"
+        )
+
+    def fixed(v):
+        v = v if isinstance(v, jax.Array) else np.asarray(v)
+        if jnp.issubdtype(v.dtype, jnp.floating):
+            return v.astype(np.float32)
+        if jnp.issubdtype(v.dtype, jnp.integer):
+            return v.astype(np.int32)
+        return v
+
+    return {str(k): fixed(v) for k, v in inputs.items()}
 
 
 def canonical(markers, marker_visible, floor_normal_camera, time):

@@ -166,3 +166,57 @@ def test_a_new_sensor_stage_gets_its_own_inputs_in_the_step_and_the_batch(sessio
     yaw = np.unwrap(np.asarray(kin.geometry.yaw_of(batch.T_world_waist[:, :3, :3])))
     turned = yaw[30:] - yaw[30]  # from frame 30 the heading turns as the compass does
     np.testing.assert_allclose(turned, compass[30:] - compass[30], atol=1e-5)
+
+
+@stages.stage
+class WindowMean(stages.Stateless):
+    """Written for one frame (not broadcasting): reads the window, so in the batch it is scanned and gets
+    each frame's window as the step does."""
+
+    name = "window_mean"
+
+    def __call__(self, signals):
+        w, v = signals["window"], signals["window_visible"]
+        return {**signals, "window_mean": jnp.sum(w[:, :, 0] * v) / jnp.maximum(jnp.sum(v), 1)}
+
+
+def test_a_per_frame_stage_after_the_window_sees_the_steps_window_in_the_batch(session, tracker):
+    markers, visible, normals, times = _inputs(session, 70)
+    chain = tracker.without("extrapolate", "plant_feet", "ik").insert(WindowMean(), after="window")
+    signals = {"markers": markers, "marker_visible": visible, "floor_normal_camera": normals}
+    batch = stages.run_batch(
+        chain.stages, {**signals, "time": jnp.asarray(times - times[0], jnp.float32)}, 64
+    )
+    states, means = L.init_state(chain), []
+    for i in range(70):
+        frame = {k: v[i] for k, v in signals.items()}
+        out, got = stages.run_step(
+            chain.stages,
+            [states.stages[s.name] for s in chain.stages],
+            {**frame, "time": np.float32(times[i] - times[0])},
+        )
+        states = L.TrackerState(dict(zip([s.name for s in chain.stages], out, strict=True)))
+        means.append(float(got["window_mean"]))
+    np.testing.assert_allclose(np.asarray(batch["window_mean"]), means, atol=1e-6)
+    assert np.ptp(means) > 0
+
+
+def test_the_chain_refuses_what_it_cannot_do(tracker):
+    with pytest.raises(ValueError, match="no stage 'ikk'"):
+        tracker.without("ikk")
+    with pytest.raises(ValueError, match="part of every chain"):
+        tracker.without("llt")
+    with pytest.raises(TypeError, match="class attribute or a static"):
+
+        @stages.stage
+        class Named(stages.Stateless):
+            name: str = "named"
+
+    with pytest.raises(ValueError, match="tracker's own inputs"):
+        L.tracker_step(
+            tracker,
+            L.init_state(tracker),
+            *(np.zeros(s) for s in ((2, 3, 3), (2, 3), (3,))),
+            0.0,
+            inputs={"time": 1.0},
+        )

@@ -386,7 +386,7 @@ def test_a_rate_input_model_gets_the_cameras_frame_interval_in_step_and_batch():
     np.testing.assert_allclose(labels, batch.labels, atol=2e-5)
     args = (s["markers"], s["marker_visible"], s["floor_normal_camera"])
     without = L.track_batch(
-        tracker.replace(dataclasses.replace(tracker.stage("llt"), frame_interval=None)),
+        tracker.replace(dataclasses.replace(tracker.stage("llt"), frame_interval=1.0)),  # as at 30 fps
         *args,
         s["timestamps"],
         legs=False,

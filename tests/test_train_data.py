@@ -6,8 +6,6 @@ known speed and turn rate, so its labels are exact; other test files import it f
 
 from __future__ import annotations
 
-import functools
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -212,11 +210,9 @@ def _camera_frame(x30, v30, position):
 
 @pytest.mark.parametrize("fps", [15.0, 25.0])
 def test_emulated_rate_windows_are_the_trackers_windows(fps):
-    """A camera at 15 or 25 fps fed to the tracker's own window (`_push`, frame by frame) fills the same
-    window that `emulate_rate` makes from the 30 fps data, in every phase of the frame pattern."""
-    import types
-
-    from llt_jax._tracker import _push
+    """A camera at 15 or 25 fps fed to the tracker's own window (`stages.Window`, frame by frame) fills the
+    same window that `emulate_rate` makes from the 30 fps data, in every phase of the frame pattern."""
+    from llt_jax import stages
     from training.data.windows import RATE_LAG, emulate_rate, rate_patterns
 
     ((p, q),) = rate_patterns([fps], 30.0)
@@ -225,15 +221,14 @@ def test_emulated_rate_windows_are_the_trackers_windows(fps):
     x30 = rng.normal(size=(int(frames * p / q) + 4, 2, 9)).astype(np.float32)
     v30 = rng.uniform(size=x30.shape[:2]) > 0.3
     x30 = np.where(v30[..., None], x30, 0.0).astype(np.float32)
-    tracker = types.SimpleNamespace(upsample=p, downsample=q, window=n, max_slots=-(-p // q))
-    push = jax.jit(functools.partial(_push, tracker))
-    window, window_visible = jnp.zeros((n, 2, 9)), jnp.zeros((n, 2), bool)
-    last, last_visible = jnp.zeros((2, 9)), jnp.zeros(2, bool)
+    stage = stages.Window(length=n, upsample=p, downsample=q)
+    push = jax.jit(lambda state, signals: stage.update(state, signals))
+    state = stage.init()
     checked = set()
     for i in range(frames):
         x, v = _camera_frame(x30, v30, i * p / q)
-        window, window_visible = push(i, window, window_visible, last, last_visible, x, v)
-        last, last_visible = jnp.asarray(x), jnp.asarray(v)
+        state, out = push(state, {"features": x, "visible": v, "index": jnp.asarray(i, jnp.int32)})
+        window, window_visible = out["window"], out["window_visible"]
         top = (p * i) // q
         start = top - n + 1 + RATE_LAG  # the data window whose index n - 1 - RATE_LAG is slot `top`
         if start < 2:

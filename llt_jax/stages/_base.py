@@ -25,6 +25,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar
 
 import jax
+import jax.numpy as jnp
 
 Signals = dict[str, Any]
 """One frame's named arrays (leading time axis in a batch)."""
@@ -36,8 +37,14 @@ def static(default: Any = dataclasses.MISSING) -> Any:
 
 
 def stage(cls: type) -> type:
-    """Class decorator: a frozen dataclass registered as a pytree (fields data unless `static()`)."""
-    return jax.tree_util.register_dataclass(dataclasses.dataclass(frozen=True)(cls))
+    """Class decorator: a frozen dataclass registered as a pytree (fields data unless `static()`). Stages
+    compare by identity (`eq=False`: their arrays have no truth value). `name` is a class attribute, or a
+    `static()` field where one class serves twice (the two windows)."""
+    cls = dataclasses.dataclass(frozen=True, eq=False)(cls)
+    name = next((f for f in dataclasses.fields(cls) if f.name == "name"), None)
+    if name is not None and not name.metadata.get("static"):
+        raise TypeError(f"{cls.__name__}.name must be a class attribute or a static() field, not data")
+    return jax.tree_util.register_dataclass(cls)
 
 
 class Stage:
@@ -56,9 +63,13 @@ class Stage:
 
 class BatchOnly:
     """Marks a signal that a stage's `batch` writes without a per-frame time axis (the window stage's
-    slots): it is not sliced frame by frame when later stages are scanned."""
+    slots, `WindowSeq`). A later stage's `batch` reads it as it is; a later stage scanned frame by frame
+    gets `at(t)`: the signals the step would have written for frame t."""
 
     per_frame: ClassVar[bool] = False
+
+    def at(self, t: Any) -> Signals:
+        raise NotImplementedError
 
 
 def init_states(stages: Sequence[Stage]) -> tuple:
@@ -76,15 +87,26 @@ def run_step(stages: Sequence[Stage], states: Sequence[Any], signals: Signals) -
 
 
 def _scanned(run: Sequence[Stage], signals: Signals) -> Signals:
-    """A run of stages without `batch`, in one `lax.scan` over the frames from their initial states."""
+    """A run of stages without `batch`, in one `lax.scan` over the frames from their initial states; every
+    per-frame signal must have the time axis first."""
+    T = signals["time"].shape[0]
     frames = {k: v for k, v in signals.items() if getattr(v, "per_frame", True)}
-    fixed = {k: v for k, v in signals.items() if k not in frames}
+    whole = {k: v for k, v in signals.items() if k not in frames}
+    for k, v in frames.items():
+        for leaf in jax.tree_util.tree_leaves(v):
+            if not leaf.shape or leaf.shape[0] != T:
+                raise ValueError(f"signal {k!r} must have the time axis first ({T} frames), got {leaf.shape}")
 
     def body(states, x):
-        states, out = run_step(run, states, {**fixed, **x})
-        return states, {k: v for k, v in out.items() if k not in fixed}
+        t, x = x
+        views = {}
+        for v in whole.values():
+            views.update(v.at(t))
+        given = {**views, **x}
+        states, out = run_step(run, states, given)
+        return states, {k: v for k, v in out.items() if k not in given or v is not given[k]}
 
-    _, out = jax.lax.scan(body, init_states(run), frames)
+    _, out = jax.lax.scan(body, init_states(run), (jnp.arange(T), frames))
     return {**signals, **out}
 
 
@@ -94,7 +116,7 @@ def run_batch(stages: Sequence[Stage], signals: Signals, chunk: int) -> Signals:
     signals = dict(signals)
     run: list[Stage] = []
     for s in stages:
-        batch = getattr(s, "batch", None)
+        batch = getattr(s, "batch", None) if getattr(s, "broadcasts", True) else None
         if batch is None:
             run.append(s)
             continue
@@ -120,7 +142,11 @@ def as_mapping(stages: Sequence[Stage], states: Sequence[Any]) -> Mapping[str, A
 
 
 class Stateless(Stage):
-    """A stage without state whose `update` broadcasts over a leading time axis: its batch is its update."""
+    """A stage without state: `__call__(signals) -> signals`. Where it broadcasts over a leading time axis
+    (`broadcasts = True`, as the built-in ones do) its batch is the same call on the whole recording; else
+    it is scanned frame by frame."""
+
+    broadcasts: ClassVar[bool] = False
 
     def update(self, state: Any, signals: Signals) -> tuple[Any, Signals]:
         return state, self(signals)

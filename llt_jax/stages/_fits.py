@@ -17,6 +17,7 @@ class Floor(Stateless):
     is missing or not finite the upright mount's up (a sensor stage after it may replace it)."""
 
     name = "floor"
+    broadcasts = True
     T_waist_camera: Array
     """Shape: (4, 4). The camera mount."""
 
@@ -34,6 +35,7 @@ class FootFits(Stateless):
     `fit_kind` (2,) and `T_camera_foot` (2, 4, 4) (`fit_feet`, `features_from_fit`; DESIGN.md)."""
 
     name = "fits"
+    broadcasts = True
     template: Array
     """Shape: (2, M, 3). Marker positions in each foot's frame (standing calibration)."""
 

@@ -68,6 +68,7 @@ class ImuHeading(Stateless):
     (docs/training.md, "IMU fusion")."""
 
     name = "imu_heading"
+    broadcasts = True
     turn: str = static("gyro")
 
     def __call__(self, signals: Signals) -> Signals:

@@ -12,6 +12,8 @@ import kinematics as kin
 
 from ._base import Signals, Stage, stage, static
 
+LEG_REACH = 0.995
+"""A held ankle is kept within this fraction of the thigh plus the shank from its hip."""
 REACH_SHIFT_M = 0.02
 """A held foot's target is raised into the leg's reach fully once the lock has moved it this far (metres),
 in proportion to the squared shift below that."""

@@ -1,4 +1,4 @@
-"""The LLT stage: the Lower Limb Transformer on the window; the last slot's output is this frame's estimate."""
+"""The LLT stage: the Lower Limb Transformer on the window; its last slot's output is the frame's estimate."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from .._model import ModelInputs
+from .._model import LLTConfig, ModelInputs
 from ._base import Signals, Stage, stage, static
 
 
@@ -25,22 +25,20 @@ class Llt(Stage):
     model_fps: Array
     """Shape: (). The rate the model's window runs at: its turn per window slot times this is rad/s."""
     apply_fn: Callable[..., Array] = static()
-    imu: bool = static(False)
-    """The model takes the IMU summary (`LLTConfig.imu`)."""
-    frame_interval: float | None = static(None)
-    """The camera's frame interval in model frames for a model with `rate_input` (None: a model without)."""
-
-    window: int = static(50)
+    config: LLTConfig = static()
+    """The model's config: which optional inputs it takes (`ModelInputs.for_model`)."""
+    frame_interval: float = static(1.0)
+    """The camera's frame interval in model frames (for a model with `rate_input`): p / q where the window
+    is upsampled (2 at 15 fps for a 30 fps model, 1.2 at 25 fps), else 1."""
 
     def inputs(self, imu_window, imu_visible) -> ModelInputs:
-        """The model's optional inputs for one window (leading axis 1): the IMU window (N, 1, N_IMU), (N, 1)
-        (None where no IMU stage ran) and the frame interval, each where the model takes it."""
-        imu = imu_valid = interval = None
-        if self.imu and imu_window is not None:
+        """The model's optional inputs for one window (leading axis 1), those the model takes: the IMU
+        window (N, 1, N_IMU), (N, 1) (None where no IMU stage ran) and the frame interval."""
+        imu = imu_valid = None
+        if imu_window is not None:
             imu, imu_valid = imu_window[None, :, 0], imu_visible[None, :, 0]
-        if self.frame_interval is not None:
-            interval = jnp.full((1,), self.frame_interval, jnp.float32)
-        return ModelInputs(imu=imu, imu_valid=imu_valid, frame_interval=interval)
+        interval = jnp.full((1,), self.frame_interval, jnp.float32)
+        return ModelInputs(imu=imu, imu_valid=imu_valid, frame_interval=interval).for_model(self.config)
 
     def _last(self, window, visible, imu_window=None, imu_visible=None) -> Array:
         """The estimate (3,) of one window's last slot."""
@@ -59,7 +57,7 @@ class Llt(Stage):
     def batch(self, signals: Signals, chunk: int) -> Signals:
         """Every frame's window through the model, `chunk` windows at a time (memory: chunk x N x 2 x 9)."""
         windows, imu = signals["window"], signals.get("imu_window")
-        offsets = jnp.arange(self.window)
+        offsets = jnp.arange(windows.length)
 
         def last(end):
             idx = end + offsets

@@ -71,7 +71,7 @@ class WindowState(NamedTuple):
 
 
 @jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)
 class WindowSeq(BatchOnly):
     """A batch's slots at the model's rate, with N - 1 invisible slots before the first (as the stream
     starts), and where each frame's window ends: frame t's window is `slots[ends[t] + arange(N)]`."""
@@ -82,6 +82,18 @@ class WindowSeq(BatchOnly):
     """Shape: (M + N - 1, S) bool."""
     ends: Array
     """Shape: (T,) int. The first slot of frame t's window."""
+    length: int = static(50)
+    """N, the window's length."""
+    out: str = static("window")
+    """The signal's name: frame t's window is the step's `out` and `out + "_visible"`."""
+
+    def at(self, t) -> Signals:
+        """Frame t's window, as the step writes it: {out: (N, S, F), out + "_visible": (N, S)}."""
+        start = self.ends[t]
+        return {
+            self.out: jax.lax.dynamic_slice_in_dim(self.slots, start, self.length, 0),
+            self.out + "_visible": jax.lax.dynamic_slice_in_dim(self.visible, start, self.length, 0),
+        }
 
 
 @stage
@@ -174,4 +186,4 @@ class Window(Stage):
             )
             ends = (p * i) // q
         pad = lambda a: jnp.concatenate([jnp.zeros((self.length - 1, *a.shape[1:]), a.dtype), a], 0)
-        return {**signals, self.out: WindowSeq(pad(slots), pad(slots_visible), ends)}
+        return {**signals, self.out: WindowSeq(pad(slots), pad(slots_visible), ends, self.length, self.out)}

@@ -265,7 +265,7 @@ def _rate_tables(p: int, q: int, n: int) -> dict[str, np.ndarray]:
     edges = np.arange(n + 1, dtype=np.float64)
     for phase in range(q):
         i = phase + q * (n + 8)  # the newest frame (any large index of this phase)
-        top = (p * i) // q  # the window's newest slot (`_frame_slots`)
+        top = (p * i) // q  # the window's newest slot (`stages.Window.frame_slots`)
         base = (top - n + 1 + RATE_LAG) * q  # data index d sits at slot position d + base / q
         for k in range(n):
             m = top - n + 1 + k
