@@ -3,8 +3,9 @@
 Markers on the shoes -> foot poses (`fit_feet`) -> features -> Lower Limb Transformer -> egocentric
 velocity and turn -> integrated trunk trajectory. Batching: geometry broadcasts over leading axes.
 The camera model and the marker layout are host-side NumPy descriptions shared by every stage.
-Three namespaces load on first use: `llt_jax.vision` (OpenCV front end), `llt_jax.recording` (RGB-D
-recordings, RealSense) and `llt_jax.checkpoint` (Orbax checkpoint I/O).
+Five namespaces load on first use: `llt_jax.vision` (OpenCV front end), `llt_jax.recording` (RGB-D
+recordings, RealSense), `llt_jax.checkpoint` (Orbax checkpoint I/O), `llt_jax.session` (the session
+format) and `llt_jax.live` (the live runtime: source -> calibration -> streaming tracker -> sinks).
 """
 
 from kinematics._geometry import floor_frame as floor_frame
@@ -72,11 +73,12 @@ from ._trajectory import smooth_heading as smooth_heading
 
 __version__ = "0.1.0"
 
-# The OpenCV front end, the recording readers and the checkpoint I/O load on first use, so that
-# `import llt_jax` loads no OpenCV, RealSense or Orbax: `llt_jax.vision.track_frame`,
-# `llt_jax.recording.open_recording`, `llt_jax.checkpoint.restore_params`, and the recording names below
-# as `llt_jax.Frame` etc.
-_LAZY_MODULES = ("vision", "recording", "checkpoint")
+# The OpenCV front end, the recording readers, the checkpoint I/O, the session format and the live
+# runtime load on first use, so that `import llt_jax` loads no OpenCV, RealSense or Orbax:
+# `llt_jax.vision.track_frame`, `llt_jax.recording.open_recording`, `llt_jax.checkpoint.restore_params`,
+# `llt_jax.session.load_session`, `llt_jax.live.LiveRun`, and the recording names below as
+# `llt_jax.Frame` etc.
+_LAZY_MODULES = ("vision", "recording", "checkpoint", "session", "live")
 _LAZY_NAMES = {
     "Frame": "recording",
     "FrameSource": "recording",

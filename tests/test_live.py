@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from test_recording import _realsense_or_skip
 
+from llt_jax import live
 from training.app import live as live_mod
 from training.data.simulated import simulate_session
 
@@ -52,7 +53,7 @@ def test_guided_calibration_says_what_is_missing(standing):
     s = standing
     markers, visible = _standing_markers(s, 20)
     normals = s["floor_normal_camera"]
-    cal = live_mod.GuidedCalibration(window=20)
+    cal = live.GuidedCalibration(window=20)
     t = 0.0
     # no floor
     for i in range(20):
@@ -87,10 +88,10 @@ def test_guided_calibration_says_what_is_missing(standing):
 
 def test_calibration_times_out_with_what_was_missing(standing):
     s = standing
-    cal = live_mod.GuidedCalibration(window=10, timeout_s=0.5)
+    cal = live.GuidedCalibration(window=10, timeout_s=0.5)
     markers, hidden = _standing_markers(s, 40)
     hidden[:, 0] = False  # the left shoe never seen
-    with pytest.raises(live_mod.CalibrationError, match="left toe tip marker .red.*not seen"):
+    with pytest.raises(live.CalibrationError, match="left toe tip marker .red.*not seen"):
         for i in range(40):
             cal.add(_frame(i / 30), _det(markers[i], hidden[i], s["floor_normal_camera"][i]))
 
@@ -127,7 +128,7 @@ def test_body_from_camera_height_inverts_the_template_body():
 
 def test_pacer_sleeps_until_due_and_measures_lateness():
     now = [100.0]
-    pacer = live_mod.Pacer(sleep=False, clock=lambda: now[0])
+    pacer = live.Pacer(sleep=False, clock=lambda: now[0])
     for k, t in enumerate([5.0, 5.1, 5.2, 5.3]):
         pacer.wait(t)
         now[0] += 0.1 if k < 2 else 0.25  # the last two frames take longer than their interval
@@ -138,7 +139,7 @@ def test_pacer_sleeps_until_due_and_measures_lateness():
     pacer.restart()  # after a pause that is not the recording's (compiling): a new record
     pacer.wait(9.0)
     assert pacer.done(9.0) == 0.0 and pacer.lag_s == [0.0]
-    real = live_mod.Pacer(sleep=True)
+    real = live.Pacer(sleep=True)
     t0 = time.perf_counter()
     for t in (0.0, 0.05, 0.1):
         real.wait(t)

@@ -16,10 +16,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from llt_jax import vision
-from llt_jax._camera import mount_transform
+from llt_jax import live, mount_transform, vision
 from llt_jax._markers import MarkerColour
+from llt_jax.live import fps_guess
 from llt_jax.recording import Frame, open_recording
+from llt_jax.session import NO_TRUTH_KEYS, imu_arrays, tracked_session
 
 Progress = Callable[[Iterable[Frame], int | None], Iterable[Frame]]
 """Wraps the frames as they are read (a progress bar); gets the number of frames where it is known."""
@@ -101,27 +102,24 @@ def session_from_recording(
             frames, config, template=template, template_after=standing_frames, make_template=make_template
         )
         calibration = "given"
-        if template is None and not standing_error:
-            template = vision.standing_template(
-                tracked.markers[:standing_frames],
-                tracked.marker_visible[:standing_frames],
-                tracked.floor_normal_camera[:standing_frames],
-            )
-            calibration = f"standing, first {standing_frames} frames"
-        elif template is None:
-            try:
-                template = vision.walking_template(
-                    tracked.markers, tracked.marker_visible, tracked.floor_normal_camera
+        if template is None:
+            try:  # the one rule (llt_jax.live): the standing frames, else the walking frames
+                calibrated = live.calibrate_from_frames(
+                    tracked.markers,
+                    tracked.marker_visible,
+                    tracked.floor_normal_camera,
+                    standing_frames,
+                    standing_error[0] if standing_error else None,
                 )
-            except ValueError as err:
+            except live.CalibrationError as err:
                 raise StandingCalibrationError(
-                    f"{recording}: standing calibration over the first {standing_frames} frames failed: "
-                    f"{standing_error[0]}; from walking frames neither: {err}"
+                    f"{recording}: standing calibration over the first {standing_frames} frames failed: {err}"
                 ) from None
-            calibration = "walking frames (a marker was hidden while standing)"
-            if warn is not None:
+            template, calibration = calibrated.template, calibrated.kind
+            if calibrated.standing_error is not None and warn is not None:
                 warn(
-                    f"{recording}: standing calibration failed ({standing_error[0]}); template from walking frames"
+                    f"{recording}: standing calibration failed ({calibrated.standing_error}); template from "
+                    "walking frames"
                 )
         gt = dict(source.ground_truth or {})
         image_size = np.asarray(source.image_size, np.int32)
@@ -146,30 +144,13 @@ def session_from_recording(
         raise ValueError(f"{recording}: no floor normal (no IMU channel, and no floor found in the depth)")
     n = int(keep.sum())
     fps = float(1.0 / np.median(np.diff(t[keep]))) if n > 1 else 30.0
-    session = {
-        "format_version": np.asarray(2, np.int32),
-        "fps": np.asarray(fps, np.float32),
-        "timestamps": t[keep].astype(np.float64),
-        "markers": tracked.markers[keep],
-        "marker_visible": tracked.marker_visible[keep],
-        "template": np.asarray(template, np.float32),
-        "floor_normal_camera": tracked.floor_normal_camera[keep].astype(np.float32),
-        "intrinsics": intrinsics,
-        "image_size": image_size,
-        "depth_range": np.asarray(config.depth_range, np.float32),
-    }
-    session.update(imu_arrays(imu_parts, T_camera_imu))
     truth = {k[len("session.") :]: v for k, v in gt.items() if k.startswith("session.")}
     per_frame = {"T_world_waist", "T_world_foot", "labels", "label_valid", "segment", "legs_world"}
-    if truth:
-        for key in ("T_waist_camera", "label_heading", "subject", "depth_range", *per_frame):
-            if key in truth:
-                session[key] = truth[key][keep] if key in per_frame else truth[key]
-        source_info = json.loads(str(truth.get("source", "{}")))
-    else:  # a real recording: no ground truth, so no labels (label_valid all False)
-        # unknown: the default rig's mount (`llt track --mount` replaces it)
-        session.update(no_truth(n), T_waist_camera=mount_transform().astype(np.float32))
-        source_info = {}
+    known = {
+        k: truth[k][keep] if k in per_frame else truth[k]
+        for k in (*NO_TRUTH_KEYS, "legs_world")
+        if k in truth
+    }
     source_info = {
         "generator": "llt markers",
         "recording": str(recording),
@@ -177,45 +158,22 @@ def session_from_recording(
         "frames_left_out": int((~keep).sum()),
         "unusable_frames": len(tracked.problems),
         "template": calibration,
-        "from": source_info,
+        "from": json.loads(str(truth.get("source", "{}"))) if truth else {},
     }
-    session["source"] = np.asarray(json.dumps(source_info))
+    session = tracked_session(
+        fps=fps,
+        timestamps=t[keep],
+        markers=tracked.markers[keep],
+        marker_visible=tracked.marker_visible[keep],
+        floor_normal_camera=tracked.floor_normal_camera[keep],
+        template=template,
+        intrinsics=intrinsics,
+        image_size=image_size,
+        # a real recording does not know its mount: the default rig's (`llt track --mount` replaces it)
+        T_waist_camera=truth.get("T_waist_camera", mount_transform()) if truth else mount_transform(),
+        depth_range=truth.get("depth_range", config.depth_range),
+        source=source_info,
+        imu=imu_arrays(imu_parts, T_camera_imu),
+        truth=known,  # a rendered recording's ground truth; a real one has none (label_valid all False)
+    )
     return RecordingSession(session, tracked, keep, gt, template)
-
-
-def no_truth(n: int) -> dict[str, np.ndarray]:
-    """The session keys of `n` frames that a real recording cannot know: identity poses, no valid labels
-    (`label_valid` all False), the segment "unknown" and no subject."""
-    return {
-        "T_world_waist": np.tile(np.eye(4, dtype=np.float32), (n, 1, 1)),
-        "T_world_foot": np.tile(np.eye(4, dtype=np.float32), (n, 2, 1, 1)),
-        "labels": np.zeros((n, 3), np.float32),
-        "label_valid": np.zeros(n, bool),
-        "label_heading": np.asarray("raw"),
-        "segment": np.full(n, 4, np.int8),
-        "subject": np.asarray("{}"),
-    }
-
-
-def imu_arrays(parts, T_camera_imu) -> dict[str, np.ndarray]:
-    """The session's IMU keys from the frames' `ImuSamples` (in time order) and the IMU's pose; none where
-    the recording has no IMU or no sample came."""
-    if T_camera_imu is None or not parts:
-        return {}
-    return {
-        "imu_time": np.concatenate([np.asarray(p.time, np.float64) for p in parts]),
-        "gyro": np.concatenate([np.asarray(p.gyro, np.float32).reshape(-1, 3) for p in parts]),
-        "accel": np.concatenate([np.asarray(p.accel, np.float32).reshape(-1, 3) for p in parts]),
-        "T_camera_imu": np.asarray(T_camera_imu, np.float32),
-    }
-
-
-def fps_guess(source) -> float:
-    """The recording's frame rate from its timestamps where the reader knows them up front, else 30."""
-    timestamps = getattr(source, "timestamps", None)
-    if timestamps is not None and len(timestamps) > 1:
-        dt = np.diff(np.asarray(timestamps, float))
-        dt = dt[dt > 0]
-        if len(dt):
-            return float(1.0 / np.median(dt))
-    return 30.0

@@ -1,7 +1,7 @@
 """Running the tracker over a session and writing what `llt track` and `llt demo` produce.
 
-`track_session` runs `llt_jax`'s tracker over a session's markers (the batch version, or frame by frame
-with a callback for live output); `write_track` writes the estimated trajectory and joint angles
+`track_session` runs `llt_jax`'s tracker over a session's markers (the batch version), `stream_session`
+frame by frame through the live runtime (`llt_jax.live`) into its sinks (live output); `write_track` writes the estimated trajectory and joint angles
 (`track.npz`), the avatar (`avatar.bvh`), the evaluation against ground truth where the session has it
 (`evaluation.json`, plots) and the video (`track.mp4`).
 """
@@ -11,10 +11,9 @@ from __future__ import annotations
 import json
 import os
 import pathlib
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
-import jax
 import numpy as np
 
 import kinematics as kin
@@ -36,47 +35,45 @@ def tracker_for(session: Mapping[str, np.ndarray], model, imu: bool = False) -> 
 
 
 def track_session(
-    session: Mapping[str, np.ndarray],
-    model,
-    on_frame: Callable[[int, Any], None] | None = None,
-    imu: bool = False,
+    session: Mapping[str, np.ndarray], model, imu: bool = False
 ) -> tuple[L.Tracker, dict[str, np.ndarray]]:
-    """The tracker over every frame: (tracker, per-frame outputs as numpy arrays with a time axis).
-
-    Without `on_frame` the batch version runs; with it, the streaming step runs frame by frame and
-    `on_frame(i, TrackerFrame)` is called after each (live output). Both give the same trajectory.
-    With `imu`, the session's IMU samples are fused (each frame gets those after the previous frame)."""
+    """The tracker over every frame, the batch version: (tracker, per-frame outputs as numpy arrays with a
+    time axis). With `imu`, the session's IMU samples are fused."""
     tracker = tracker_for(session, model, imu)
     args = (session["markers"], session["marker_visible"], session["floor_normal_camera"])
     samples = (session["imu_time"], session["gyro"], session["accel"]) if tracker.imu else None
-    if on_frame is None:
-        out = L.track_batch(tracker, *args, session["timestamps"], imu=samples)
-        return tracker, {k: np.asarray(v) for k, v in out._asdict().items() if v is not None}
-    stream = L.StreamingTracker(tracker)
-    times = np.asarray(session["timestamps"], np.float64)
-    if samples is not None:
-        ends = np.searchsorted(np.asarray(samples[0], np.float64), times, side="right")
-        starts = np.concatenate([[0], ends[:-1]])
-    rows = []
-    try:
-        for i, t in enumerate(times):
-            frame_imu = None
-            if samples is not None:
-                frame_imu = tuple(a[starts[i] : ends[i]] for a in samples)
-            out = stream.push_markers(*(a[i] for a in args), t, imu=frame_imu)
-            if out is None:
-                continue  # a timestamp earlier than the last: the frame is dropped
-            out = jax.device_get(out)
-            on_frame(i, out)
-            rows.append(out)
-    except KeyboardInterrupt:  # a live run stopped by the user: keep what was tracked
-        if not rows:
-            raise
-    return tracker, {
-        k: np.stack([np.asarray(getattr(r, k)) for r in rows])
-        for k in L.TrackerFrame._fields
-        if getattr(rows[0], k) is not None
-    }
+    out = L.track_batch(tracker, *args, session["timestamps"], imu=samples)
+    return tracker, {k: np.asarray(v) for k, v in out._asdict().items() if v is not None}
+
+
+def stream_session(
+    session: Mapping[str, np.ndarray],
+    model,
+    sinks: Sequence[Any],
+    *,
+    realtime: bool = False,
+    colours: Iterable[np.ndarray | None] | None = None,
+    imu: bool = False,
+) -> tuple[L.Tracker, dict[str, np.ndarray]]:
+    """The streaming step frame by frame through the live runtime (`llt_jax.live.LiveRun` over a
+    `SessionSource`), each frame to `sinks` (the VR outputs, the preview), paced to the session's clock
+    when `realtime`; `colours`: the images beside the frames (for the preview). Gives the batch version's
+    trajectory. Ctrl-C stops it and keeps what was tracked (none tracked: KeyboardInterrupt)."""
+    from llt_jax import live
+
+    tracker = tracker_for(session, model, imu)
+    recorder = live.Recorder()
+    source = live.SessionSource(session, colours)
+    pacer = live.Pacer(sleep=realtime)
+    with live.LiveRun(
+        source, tracker, sinks=[*sinks, recorder], pacer=pacer, label="template from the session"
+    ) as run:
+        run.run()
+    if recorder.result is None:
+        if run.interrupted:
+            raise KeyboardInterrupt
+        raise ValueError("stream_session: no frame was tracked")
+    return tracker, recorder.result
 
 
 MODEL_FPS = 30.0
@@ -129,52 +126,6 @@ def rate_warning(
     )
 
 
-def live_sender(
-    outputs, realtime: bool, *, preview=None, session=None, colours=None
-) -> Callable[[int, Any], None]:
-    """An `on_frame` for `track_session` that sends each frame to `outputs` (a
-    `training.app.outputs.Outputs`, from `open_outputs`, or None) and to the browser `preview` (a
-    `training.app.preview.Preview`, with the `session`'s markers and the `colours` images where given),
-    paced to the session's clock when `realtime`."""
-    import time
-
-    start: list[float | None] = [None]
-    images = None if colours is None else iter(colours)
-
-    def on_frame(i: int, out) -> None:
-        if realtime:
-            now = time.perf_counter()
-            if start[0] is None:
-                start[0] = now - float(out.time)
-            wait = start[0] + float(out.time) - now
-            if wait > 0:
-                time.sleep(wait)
-        t0 = time.perf_counter()
-        if outputs is not None:
-            outputs.send(i, out)
-        if preview is not None:
-            preview.update(
-                out,
-                colour=None if images is None else next(images, None),
-                markers=session["markers"][i],
-                marker_visible=session["marker_visible"][i],
-                status={
-                    "calibration": "template from the session",
-                    "latency_ms": (time.perf_counter() - t0) * 1e3,
-                },
-            )
-
-    return on_frame
-
-
-def tracked_part(session: Mapping[str, np.ndarray], frames: int) -> dict[str, np.ndarray]:
-    """The session's first `frames` frames (what an interrupted run tracked)."""
-    from training.sim.render import session_window
-
-    t = np.asarray(session["timestamps"], np.float64)
-    return session_window(session, 0.0, float(t[frames] - t[0]))
-
-
 def has_truth(session: Mapping[str, np.ndarray]) -> bool:
     return "labels" in session and "label_valid" in session and bool(np.any(session["label_valid"]))
 
@@ -206,11 +157,6 @@ def evaluation(
     }
 
 
-def _atomic_savez(path: pathlib.Path, arrays: Mapping[str, Any]) -> None:
-    with atomic_write(path, "wb") as f:
-        np.savez_compressed(f, **arrays)
-
-
 def write_json(path: pathlib.Path, value: Any) -> None:
     with atomic_write(path) as f:
         f.write(json.dumps(json_safe(value), indent=1, allow_nan=False) + "\n")
@@ -229,24 +175,11 @@ def write_track(
     imu: bool = False,
 ) -> dict[str, pathlib.Path]:
     """Write track.npz, avatar.bvh, evaluation.json and plots (with ground truth) and track.mp4."""
+    from llt_jax.live import save_track
+
     out = pathlib.Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    written: dict[str, pathlib.Path] = {}
-    fps = float(session["fps"])
     skeleton = tracker.skeleton
-    arrays = dict(result)
-    arrays.update(
-        timestamps=np.asarray(session["timestamps"], np.float64),
-        fps=np.float32(fps),
-        joint_names=np.asarray(skeleton.joint_names),
-        T_waist_camera=np.asarray(session["T_waist_camera"], np.float32),
-        source=np.asarray(json.dumps({"generator": "llt track", "input": source, "imu": bool(imu)})),
-    )
-    _atomic_savez(out / "track.npz", arrays)
-    written["track"] = out / "track.npz"
-    written["bvh"] = kin.export_avatar_bvh(
-        out / "avatar.bvh", skeleton, result["q"], result["T_world_waist"], fps
-    )
+    written = save_track(out, session, skeleton, result, source, imu)
     if has_truth(session):
         from training.learn.evaluate import plot_report, scored_predictions
 

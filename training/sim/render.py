@@ -20,7 +20,7 @@ degradations `training.sim.depth_noise`.
 Public API: `RenderConfig`, `RenderedFrame`, `render_frames(session, config) -> Iterator[RenderedFrame]`,
 `render_session(session, config, progress=False) -> dict`, `ground_truth(session, marker_pixels,
 marker_disc_pixels, config) -> dict`, `camera_geometry(session) -> dict` and
-`session_window(session, start_s=0.0, seconds=None) -> dict`.
+`session_window(session, start_s=0.0, seconds=None) -> dict` (the session format's, `llt_jax.session`).
 
 Batching: one frame at a time (numpy and OpenCV); each object is ray-cast only inside its projected
 bounding box, so a frame costs what the objects cover rather than every ray against every object.
@@ -38,6 +38,7 @@ import numpy as np
 from kinematics.geometry_np import invert_transform, transform_points
 from llt_jax._camera import project, unproject
 from llt_jax._markers import DEFAULT_COLOURS, MarkerColour, shoe_shape
+from llt_jax.session import session_window as session_window
 from training.sim.depth_noise import depth_camera
 from training.sim.observe import SHANK_RADIUS_M, THIGH_RADIUS_M
 from training.sim.raycast import Hits, Scene, cast_floor, cast_foot, cast_legs, depth_of
@@ -353,43 +354,3 @@ def ground_truth(session, marker_pixels, marker_disc_pixels, config: RenderConfi
         "T_camera_foot": geo["T_camera_foot"].astype(np.float32),
         "marker_radius": np.float32(config.marker_radius),
     }
-
-
-def session_window(session: Mapping[str, np.ndarray], start_s: float = 0.0, seconds: float | None = None):
-    """The frames of `session` from `start_s` for `seconds` (all when None), other keys unchanged."""
-    t = session["timestamps"]
-    t0 = t[0] + start_s
-    keep = (t >= t0 - 1e-9) & (True if seconds is None else t < t0 + seconds - 1e-9)
-    if not keep.any():
-        raise ValueError(f"no frames between {start_s} s and {start_s + (seconds or 0)} s of the session")
-    n = len(t)
-    out = {
-        k: (v[keep] if k not in _STATIC_KEYS and v.ndim and v.shape[0] == n else v)
-        for k, v in session.items()
-        if k not in _IMU_SAMPLE_KEYS
-    }
-    if "imu_time" in session:  # the samples after the frame before the window, up to its last frame
-        idx = np.flatnonzero(keep)
-        before = t[idx[0] - 1] if idx[0] > 0 else -np.inf
-        imu_time = np.asarray(session["imu_time"])
-        inside = (imu_time > before) & (imu_time <= t[idx[-1]])
-        out.update({k: np.asarray(session[k])[inside] for k in _IMU_SAMPLE_KEYS})
-    return out
-
-
-_IMU_SAMPLE_KEYS = ("imu_time", "gyro", "accel")
-
-
-# session keys that are not per frame (some could have a first axis equal to T by chance)
-_STATIC_KEYS = frozenset(
-    {
-        "format_version",
-        "fps",
-        "template",
-        "intrinsics",
-        "image_size",
-        "depth_range",
-        "T_waist_camera",
-        "T_camera_imu",
-    }
-)

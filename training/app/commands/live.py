@@ -122,13 +122,102 @@ def _camera_mode(text: str) -> tuple[int, int, int]:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    import numpy as np
-
     import llt_jax as L
-    from training.app import live as live_mod
+    from llt_jax import live
+    from training.app import live as app_live
+
+    profile = _refuse_early(args)
+    source, fps, name = _open_source(args)
+    paced = bool(args.playback) and not args.no_pace
+    with source:
+        T_camera_imu = getattr(source, "T_camera_imu", None)
+        imu = T_camera_imu is not None and not args.no_imu
+        model = L.load_model(args.checkpoint, imu=imu)
+        ignored = ", IMU ignored (--no-imu)" if T_camera_imu is not None else ", no IMU"
+        size = f"{source.image_size[0]}x{source.image_size[1]}"
+        print(f"{name}: {size} at {fps:g} fps" + (", IMU fused" if imu else ignored))
+        made = app_live.LiveTracker(
+            model,
+            T_camera_imu if imu else None,
+            fps,
+            mount=args.mount,
+            height=args.height,
+            profile=profile,
+            profile_path=args.profile,
+            recording=name,
+        )
+        if profile is None:
+            window = max(3, int(round(args.standing_seconds * fps)))
+            calibration, tracker = live.GuidedCalibration(window, args.calibration_timeout, fps), made
+            print("calibration: stand still with both shoes in view of the camera")
+        else:
+            calibration, tracker = None, made.tracker()
+            print(f"profile {args.profile}: template, mount {profile.mount} and leg lengths (no calibration)")
+        outputs = live.OutputsSink(args.stream) if args.stream else None
+        preview = None
+        if args.view:
+            from training.app.preview_sink import PreviewSink
+
+            preview = PreviewSink(source.intrinsics, tuple(source.image_size), args.view_port)
+        recorder = live.Recorder()
+        run = live.LiveRun(
+            source,
+            tracker,
+            sinks=[s for s in (outputs, preview) if s is not None] + [recorder],
+            calibration=calibration,
+            pacer=live.Pacer(sleep=paced),
+            fps=fps,
+            max_seconds=args.seconds,
+            label=f"profile {args.profile}",
+            on_status=app_live.status_printer(sys.stdout),
+        )
+        error = None
+        try:
+            with run:
+                if preview is not None:
+                    print(f"preview: {preview.url}")
+                run.run()
+        except Exception as err:  # noqa: BLE001 - an output or the preview failed: keep what was tracked
+            error = err
+    if run.tracker is None:
+        if error is not None:
+            raise error
+        if run.interrupted:
+            when = "the calibration" if run.calibration is None and profile is None else "the tracker's start"
+            print(f"stopped (Ctrl-C) during {when} after {run.frames_read} frames: nothing tracked")
+            return 0
+        raise ValueError(
+            f"{name}: the recording ended before the calibration succeeded ({run.frames_read} frames; last "
+            f"status: {run.status})"
+        )
+    summary = app_live.live_summary(
+        run,
+        recorder,
+        outputs,
+        made,
+        source=name,
+        error=None if error is None else f"{type(error).__name__}: {error}",
+        imu=imu,
+        paced=paced,
+        profile=args.profile,
+    )
+    for line in app_live.report_lines(summary) + ([] if outputs is None else outputs.summary()):
+        print(line)
+    for p in app_live.write_live(args.out, recorder, summary).values():
+        print(f"wrote {p}")
+    if error is not None:
+        n = summary["frames_tracked"]
+        print(f"the run stopped on an error after {n} tracked frames (kept above)", file=sys.stderr)
+        raise error
+    return 0
+
+
+def _refuse_early(args: argparse.Namespace):
+    """Everything that can be refused, refused before the camera opens or the model loads; returns the
+    wearer's profile where it is read (no calibration then), else None."""
+    import llt_jax as L
     from training.app import profile as prof
 
-    # --- everything that can be refused is refused before the camera opens or the model loads
     if args.mount is not None:
         L.Mount.parse(args.mount)
     if args.height is not None:
@@ -141,6 +230,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--seconds must be positive, got {args.seconds}")
     if not args.standing_seconds > 0 or not args.calibration_timeout > 0:
         raise ValueError("--standing-seconds and --calibration-timeout must be positive")
+    _camera_mode(args.camera)
     profile = None
     if args.profile and pathlib.Path(args.profile).exists() and not args.recalibrate:
         profile = prof.load_profile(args.profile)
@@ -149,204 +239,30 @@ def run(args: argparse.Namespace) -> int:
                 raise ValueError(
                     f"{flag}: {args.profile} has its leg lengths and mount already (edit it, or --recalibrate)"
                 )
-    outputs_urls = args.stream or []
-    if outputs_urls:  # opened once now, so that a bad URL is refused before anyone stands to calibrate
+    if args.stream:  # opened once now, so that a bad URL is refused before anyone stands to calibrate
         import kinematics as kin
         from training.app.outputs import open_outputs
 
-        open_outputs(outputs_urls, kin.template_skeleton()).close()
-    width, height, camera_fps = _camera_mode(args.camera)
+        open_outputs(args.stream, kin.template_skeleton()).close()
+    return profile
 
-    # --- the source
+
+def _open_source(args: argparse.Namespace):
+    """(source, fps, name): the `--playback` recording (a .bag asked for where a .db3 was written: the
+    .db3) or the RealSense camera."""
+    from llt_jax.live import fps_guess
     from llt_jax.recording import RealSenseLiveSource, open_recording
-    from training.app.recording_session import fps_guess
 
-    if args.playback:
-        path = pathlib.Path(args.playback)
-        other = path.with_suffix({".bag": ".db3", ".db3": ".bag"}.get(path.suffix, path.suffix))
-        if not path.exists() and other.exists():  # librealsense >= 2.58 writes ROS 2 bags (.db3) only
-            print(f"--playback {path}: not found; playing {other}, the same recording as a ROS 2 bag")
-            path = other
-        if not path.exists():
-            raise FileNotFoundError(f"--playback {path}: no such recording")
-        source = open_recording(path)
-        fps = getattr(source, "fps", None) or fps_guess(source)
-        name = str(path)
-    else:
+    if not args.playback:
+        width, height, camera_fps = _camera_mode(args.camera)
         source = RealSenseLiveSource(width, height, camera_fps, serial=args.serial)
-        fps, name = float(camera_fps), "RealSense camera"
-    on_status = live_mod.status_printer(sys.stdout)
-    from llt_jax import vision
-
-    vision_config = vision.DetectorConfig()
-    outputs = preview = None
-    with source:
-        T_camera_imu = getattr(source, "T_camera_imu", None)
-        imu = T_camera_imu is not None and not args.no_imu
-        model = L.load_model(args.checkpoint, imu=imu)
-        ignored = ", IMU ignored (--no-imu)" if T_camera_imu is not None else ", no IMU"
-        size = f"{source.image_size[0]}x{source.image_size[1]}"
-        print(f"{name}: {size} at {fps:g} fps" + (", IMU fused" if imu else ignored))
-        setups: list = []
-
-        def make_tracker(calibration, fps_):
-            if profile is not None:
-                setup = live_mod.Setup(
-                    profile.template, profile.mount, profile.subject, profile.body_height_m
-                )
-            else:
-                setup = live_mod.setup_from_calibration(calibration, args.mount, args.height)
-                print(setup.measured)
-                if args.profile:
-                    prof.save_profile(args.profile, live_mod.profile_of(setup, calibration, name))
-                    print(f"wrote profile {args.profile}; the next runs with it skip the calibration")
-            setups.append(setup)
-            status["calibration"] = (
-                f"profile {args.profile}" if profile is not None else setup.measured.split(":")[0]
-            )
-            stream = live_mod.streaming_tracker(
-                setup, fps_, model, T_camera_imu if imu else None, vision_config
-            )
-            if preview is not None:
-                from training.app.preview import PreviewCamera
-
-                preview.skeleton = stream.tracker.skeleton
-                preview.camera = PreviewCamera(
-                    np.asarray(source.intrinsics),
-                    tuple(source.image_size),
-                    np.asarray(stream.tracker.T_waist_camera),
-                )
-            nonlocal outputs
-            if outputs_urls:
-                from training.app.outputs import open_outputs
-
-                outputs = open_outputs(outputs_urls, stream.tracker.skeleton)
-            return stream
-
-        calibration = None
-        if profile is None:
-            window = max(3, int(round(args.standing_seconds * fps)))
-            calibration = live_mod.GuidedCalibration(window, args.calibration_timeout, fps)
-            print("calibration: stand still with both shoes in view of the camera")
-        else:
-            print(f"profile {args.profile}: template, mount {profile.mount} and leg lengths (no calibration)")
-        status = {"calibration": "calibrating" if profile is None else f"profile {args.profile}"}
-
-        def show_status(text: str) -> None:
-            on_status(text)
-            if text != "tracking" and not text.startswith("preparing"):
-                status["calibration"] = text
-
-        try:
-            if args.view:
-                from training.app.preview import Preview, PreviewCamera
-
-                camera = PreviewCamera(np.asarray(source.intrinsics), tuple(source.image_size))
-                preview = Preview(camera=camera, port=args.view_port)
-                print(f"preview: {preview.url}")
-
-            def show(out, frame, det, status_row):
-                if preview is not None:
-                    preview.update(
-                        out,
-                        colour=frame.colour,
-                        markers=det.markers,
-                        marker_visible=det.marker_visible,
-                        status=status_row,
-                    )
-
-            def on_frame(i, out, frame, det, ms):
-                if outputs is not None:
-                    outputs.send(i, out)
-                show(out, frame, det, {"calibration": status["calibration"], "latency_ms": ms})
-
-            def on_calibration_frame(frame, det, text):
-                show(None, frame, det, {"calibration": text})
-
-            live = live_mod.run_live(
-                source,
-                intrinsics=np.asarray(source.intrinsics, np.float32),
-                image_size=tuple(source.image_size),
-                T_camera_imu=T_camera_imu if imu else None,
-                fps=float(fps),
-                make_tracker=make_tracker,
-                calibration=calibration,
-                template=None if profile is None else profile.template,
-                pacer=live_mod.Pacer(sleep=bool(args.playback) and not args.no_pace),
-                on_status=show_status,
-                on_frame=on_frame,
-                on_calibration_frame=on_calibration_frame,
-                vision_config=vision_config,
-                max_seconds=args.seconds,
-            )
-        finally:
-            if outputs is not None:
-                outputs.close()
-            if preview is not None:
-                preview.close()
-    if live.tracker is None:
-        if live.error is not None:
-            raise live.error
-        if live.interrupted:
-            when = (
-                "the calibration" if live.calibration is None and profile is None else "the tracker's start"
-            )
-            print(f"stopped (Ctrl-C) during {when} after {live.frames_read} frames: nothing tracked")
-            return 0
-        raise ValueError(
-            f"{name}: the recording ended before the calibration succeeded ({live.frames_read} frames; last "
-            f"status: {status['calibration']})"
-        )
-    setup = setups[-1]
-    n = 0 if live.result is None else len(live.result["time"])
-    step = np.asarray(live.step_ms) if live.step_ms else np.zeros(1)
-    seen = np.mean(live.result["fit_kind"] > 0, axis=0) if n else np.zeros(2)
-    paced = bool(args.playback) and not args.no_pace
-    summary = {
-        "source": name,
-        "frames_read": live.frames_read,
-        "frames_tracked": n,
-        "seconds_tracked": float(live.result["time"][-1]) if n else 0.0,
-        "interrupted": live.interrupted,
-        "error": None if live.error is None else f"{type(live.error).__name__}: {live.error}",
-        "fps": float(fps),
-        "imu": bool(imu),
-        "pace": {**live.pace, "paced": paced},
-        "frame_ms": {
-            "p50": float(np.median(step)),
-            "p99": float(np.percentile(step, 99)),
-            "max": float(step.max()),
-        },
-        "feet_seen": {"left": float(seen[0]), "right": float(seen[1])},
-        "mount": setup.mount,
-        "subject": setup.subject,
-        "body_height_m": setup.body_height_m,
-        "calibration": "profile" if live.calibration is None else live.calibration.kind,
-        "profile": args.profile,
-        "outputs": [] if outputs is None else [c._asdict() for c in outputs.counts()],
-    }
-    if live.interrupted:
-        print(f"stopped (Ctrl-C) after {n} tracked frames: keeping them")
-    print(
-        f"tracked {n} frames ({summary['seconds_tracked']:.1f} s); per frame (vision + tracker) median "
-        f"{summary['frame_ms']['p50']:.1f} ms, p99 {summary['frame_ms']['p99']:.1f} ms"
-    )
-    pace = live.pace
-    if paced:
-        print(
-            f"pace {'kept' if pace['kept_pace'] else 'NOT kept'}: frames processed a median {pace['lag_ms_p50']:.1f} "
-            f"ms after they were due (p99 {pace['lag_ms_p99']:.1f} ms, max {pace['lag_ms_max']:.1f} ms); "
-            f"{pace['frames_late']} later than one frame interval"
-        )
-    print(f"feet seen (left, right): {seen[0]:.1%}, {seen[1]:.1%} of frames")
-    if outputs is not None:
-        for line in outputs.summary():
-            print(line)
-    written = live_mod.write_live(args.out, live, name, imu, summary)
-    for key, p in written.items():
-        if not key.startswith("plot"):
-            print(f"wrote {p}")
-    if live.error is not None:
-        print(f"the run stopped on an error after {n} tracked frames (kept above)", file=sys.stderr)
-        raise live.error
-    return 0
+        return source, float(camera_fps), "RealSense camera"
+    path = pathlib.Path(args.playback)
+    other = path.with_suffix({".bag": ".db3", ".db3": ".bag"}.get(path.suffix, path.suffix))
+    if not path.exists() and other.exists():  # librealsense >= 2.58 writes ROS 2 bags (.db3) only
+        print(f"--playback {path}: not found; playing {other}, the same recording as a ROS 2 bag")
+        path = other
+    if not path.exists():
+        raise FileNotFoundError(f"--playback {path}: no such recording")
+    source = open_recording(path)
+    return source, float(getattr(source, "fps", None) or fps_guess(source)), str(path)

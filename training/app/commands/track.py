@@ -131,17 +131,16 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     import llt_jax as L
+    from llt_jax.session import first_frames, load_session
     from training.app.track import (
         evaluation,
         has_truth,
-        live_sender,
         rate_warning,
         set_mount,
+        stream_session,
         track_session,
-        tracked_part,
         write_track,
     )
-    from training.data.session import load_session, session_skeleton
 
     path = pathlib.Path(args.input)
     if not path.exists():
@@ -233,41 +232,32 @@ def run(args: argparse.Namespace) -> int:
     elif "imu_time" in session:
         print("IMU: ignored (--no-imu): vision only")
 
-    on_frame = None
-    outputs = preview = None
-    try:
-        if args.stream:
-            from training.app.outputs import open_outputs
+    sinks = []
+    if args.stream:
+        from llt_jax import live
 
-            outputs = open_outputs(args.stream, session_skeleton(session))
-        if args.view:
-            from training.app.preview import Preview, PreviewCamera
+        sinks.append(live.OutputsSink(args.stream))
+    if args.view:
+        from training.app.preview_sink import PreviewSink
 
-            camera = PreviewCamera(
-                session["intrinsics"], tuple(session["image_size"]), session["T_waist_camera"]
-            )
-            preview = Preview(session_skeleton(session), camera, port=args.view_port)
-            print(f"preview: {preview.url}")
-            colours = None if is_session_file(path) else recording_colours(path, keep)
-            on_frame = live_sender(outputs, args.realtime, preview=preview, session=session, colours=colours)
-        elif outputs is not None:
-            on_frame = live_sender(outputs, args.realtime)
-        t0 = time.perf_counter()
-        tracker, result = track_session(session, model, on_frame, imu=imu)
-    finally:
-        if outputs is not None:
-            outputs.close()
-        if preview is not None:
-            preview.close()
+        sinks.append(PreviewSink(session["intrinsics"], tuple(session["image_size"]), args.view_port))
+        print(f"preview: {sinks[-1].url}")
+    t0 = time.perf_counter()
+    if sinks:
+        colours = recording_colours(path, keep) if args.view and not is_session_file(path) else None
+        tracker, result = stream_session(
+            session, model, sinks, realtime=args.realtime, colours=colours, imu=imu
+        )
+    else:
+        tracker, result = track_session(session, model, imu=imu)
     elapsed = time.perf_counter() - t0
     n = len(result["time"])
     print(f"tracked {n} frames in {elapsed:.1f} s ({n / elapsed:.0f} frames/s, compilation included)")
     if n < len(session["timestamps"]):
         print(f"interrupted after {n} of {len(session['timestamps'])} frames: writing what was tracked")
-        session = tracked_part(session, n)
-    if outputs is not None:
-        for line in outputs.summary():
-            print(line)
+        session = first_frames(session, n)
+    for line in (line for sink in sinks for line in sink.summary()):
+        print(line)
     written = write_track(
         args.out,
         session,
