@@ -89,6 +89,16 @@ def frame_latency(stream, frames, steps: int | None = None, warmup: int = 0) -> 
     return vision_ms, step_ms
 
 
+def live_latency(tracker, frames, warmup: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(vision ms, step ms) per frame of `frames` (RGB-D `Frame`s) through the live runtime
+    (`llt_jax.live.LiveRun`, the tracker compiled before the first frame), less the first `warmup`."""
+    from llt_jax import live
+
+    with live.LiveRun(frames, tracker) as run:
+        run.run()
+    return np.asarray(run.vision_ms[warmup:]), np.asarray(run.step_ms[warmup:])
+
+
 def run_demo(
     out_dir: pathlib.Path, seed: int = 0, progress: bool = True, workers: int = 2, quick: bool = False
 ) -> dict[str, Any]:
@@ -166,10 +176,9 @@ def run_demo(
         tracker, result = track_mod.track_session(tracked_session, model, imu=imu)
         timings[f"tracker_{name}"] = time.perf_counter() - t0
         report = track_mod.evaluation(tracked_session, result, imu=imu)
-        # per-frame latency of the streaming step, with and without the vision front end
-        vision_ms, step_ms = frame_latency(
-            L.StreamingTracker(tracker), list(source)[: min(150, n)], warmup=10
-        )
+        # per-frame latency of the streaming step, with and without the vision front end, as `llt live`
+        # runs it (the live runtime over the first frames; the first 10 are not counted)
+        vision_ms, step_ms = live_latency(tracker, list(source)[: min(150, n)], warmup=10)
         latency = {
             "step_ms_p50_no_vision": float(np.median(step_ms)),
             "vision_ms_p50": float(np.median(vision_ms)),

@@ -122,7 +122,6 @@ def _camera_mode(text: str) -> tuple[int, int, int]:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    import llt_jax as L
     from llt_jax import live
     from training.app import live as app_live
 
@@ -132,34 +131,11 @@ def run(args: argparse.Namespace) -> int:
     with source:
         T_camera_imu = getattr(source, "T_camera_imu", None)
         imu = T_camera_imu is not None and not args.no_imu
-        model = L.load_model(args.checkpoint, imu=imu)
         ignored = ", IMU ignored (--no-imu)" if T_camera_imu is not None else ", no IMU"
         size = f"{source.image_size[0]}x{source.image_size[1]}"
         print(f"{name}: {size} at {fps:g} fps" + (", IMU fused" if imu else ignored))
-        made = app_live.LiveTracker(
-            model,
-            T_camera_imu if imu else None,
-            fps,
-            mount=args.mount,
-            height=args.height,
-            profile=profile,
-            profile_path=args.profile,
-            recording=name,
-        )
-        if profile is None:
-            window = max(3, int(round(args.standing_seconds * fps)))
-            calibration, tracker = live.GuidedCalibration(window, args.calibration_timeout, fps), made
-            print("calibration: stand still with both shoes in view of the camera")
-        else:
-            calibration, tracker = None, made.tracker()
-            print(f"profile {args.profile}: template, mount {profile.mount} and leg lengths (no calibration)")
-        outputs = live.OutputsSink(args.stream) if args.stream else None
-        preview = None
-        if args.view:
-            from training.app.preview_sink import PreviewSink
-
-            preview = PreviewSink(source.intrinsics, tuple(source.image_size), args.view_port)
-        recorder = live.Recorder()
+        made, tracker, calibration = _tracker(args, profile, T_camera_imu if imu else None, fps, name)
+        outputs, preview, recorder = _sinks(args, source)
         run = live.LiveRun(
             source,
             tracker,
@@ -180,26 +156,44 @@ def run(args: argparse.Namespace) -> int:
         except Exception as err:  # noqa: BLE001 - an output or the preview failed: keep what was tracked
             error = err
     if run.tracker is None:
-        if error is not None:
-            raise error
-        if run.interrupted:
-            when = "the calibration" if run.calibration is None and profile is None else "the tracker's start"
-            print(f"stopped (Ctrl-C) during {when} after {run.frames_read} frames: nothing tracked")
-            return 0
-        raise ValueError(
-            f"{name}: the recording ended before the calibration succeeded ({run.frames_read} frames; last "
-            f"status: {run.status})"
-        )
+        return _nothing_tracked(run, error, name, profile)
+    return _finish(args, run, recorder, outputs, made, error, source=name, imu=imu, paced=paced)
+
+
+def _tracker(args: argparse.Namespace, profile, T_camera_imu, fps: float, name: str):
+    """(LiveTracker, the run's tracker, its GuidedCalibration or None): the profile's tracker at once, or
+    one made from what the guided calibration measures."""
+    import llt_jax as L
+    from llt_jax import live
+    from training.app import live as app_live
+
+    made = app_live.LiveTracker(
+        L.load_model(args.checkpoint, imu=T_camera_imu is not None),
+        T_camera_imu,
+        fps,
+        mount=args.mount,
+        height=args.height,
+        profile=profile,
+        profile_path=args.profile,
+        recording=name,
+    )
+    if profile is not None:
+        print(f"profile {args.profile}: template, mount {profile.mount} and leg lengths (no calibration)")
+        return made, made.tracker(), None
+    window = max(3, int(round(args.standing_seconds * fps)))
+    print("calibration: stand still with both shoes in view of the camera")
+    return made, made, live.GuidedCalibration(window, args.calibration_timeout, fps)
+
+
+def _finish(args: argparse.Namespace, run, recorder, outputs, made, error, **given) -> int:
+    """The run's figures printed and written to `--out` with what was tracked; then the error, if any."""
+    import sys
+
+    from training.app import live as app_live
+
+    error_text = None if error is None else f"{type(error).__name__}: {error}"
     summary = app_live.live_summary(
-        run,
-        recorder,
-        outputs,
-        made,
-        source=name,
-        error=None if error is None else f"{type(error).__name__}: {error}",
-        imu=imu,
-        paced=paced,
-        profile=args.profile,
+        run, recorder, outputs, made, error=error_text, profile=args.profile, **given
     )
     for line in app_live.report_lines(summary) + ([] if outputs is None else outputs.summary()):
         print(line)
@@ -210,6 +204,34 @@ def run(args: argparse.Namespace) -> int:
         print(f"the run stopped on an error after {n} tracked frames (kept above)", file=sys.stderr)
         raise error
     return 0
+
+
+def _sinks(args: argparse.Namespace, source):
+    """(outputs, preview, recorder): the `--stream` outputs and the `--view` preview (None where not
+    asked for) and the recorder of what is written to `--out`."""
+    from llt_jax import live
+
+    outputs = live.OutputsSink(args.stream) if args.stream else None
+    preview = None
+    if args.view:
+        from training.app.preview_sink import PreviewSink
+
+        preview = PreviewSink(source.intrinsics, tuple(source.image_size), args.view_port)
+    return outputs, preview, live.Recorder()
+
+
+def _nothing_tracked(run, error: Exception | None, name: str, profile) -> int:
+    """A run that never tracked a frame: its error, a Ctrl-C (exit 0), or a recording that ended first."""
+    if error is not None:
+        raise error
+    if run.interrupted:
+        when = "the calibration" if run.calibration is None and profile is None else "the tracker's start"
+        print(f"stopped (Ctrl-C) during {when} after {run.frames_read} frames: nothing tracked")
+        return 0
+    raise ValueError(
+        f"{name}: the recording ended before the calibration succeeded ({run.frames_read} frames; last "
+        f"status: {run.status})"
+    )
 
 
 def _refuse_early(args: argparse.Namespace):
