@@ -36,8 +36,9 @@ Other extra keys are kept as they are. Public API:
   the same folder, then `os.replace`). Byte-identical output for identical arrays (fixed zip times).
 - `load_session(path) -> dict[str, np.ndarray]`: `np.load(allow_pickle=False)`, then validation.
 - `validate_session(arrays, name="<session>") -> None`: raises ValueError naming `name` and the key.
-- `tracked_session(...) -> dict`: the one builder of a session of tracked frames (`llt markers`, `llt
-  live`): the keys a real recording cannot know from `no_truth(n)` unless ground truth gives them.
+- `make_session(...) -> dict`: the one builder of a session dict (`llt markers`, `llt live`, and
+  `training.data.session.build_session` for simulated and motion-capture poses): the keys a real
+  recording cannot know from `no_truth(n)` unless ground truth gives them.
 - `imu_arrays(parts, T_camera_imu)`: the IMU keys from the frames' `ImuSamples`.
 - `session_window(session, start_s, seconds)`, `first_frames(session, n)`: a session cut in time (its
   IMU samples too).
@@ -306,7 +307,7 @@ def imu_arrays(parts: Iterable[Any], T_camera_imu: np.ndarray | None) -> dict[st
     }
 
 
-def tracked_session(
+def make_session(
     *,
     fps: float,
     timestamps: np.ndarray,
@@ -322,12 +323,13 @@ def tracked_session(
     imu: Mapping[str, np.ndarray] | None = None,
     truth: Mapping[str, np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:
-    """The session (format `FORMAT_VERSION`) of frames the vision front end tracked: a recording
-    (`llt markers`) or a live run. Shapes: T frames, `markers` (T, 2, 3, 3), `marker_visible` (T, 2, 3),
+    """The session (format `FORMAT_VERSION`) of what a camera saw: frames the vision front end tracked (a
+    recording through `llt markers`, a live run) or the simulated camera's view of poses (`build_session`,
+    with their ground truth). Shapes: T frames, `markers` (T, 2, 3, 3), `marker_visible` (T, 2, 3),
     `floor_normal_camera` (T, 3), `template` (2, 3, 3); cast to the format's dtypes here.
 
-    `imu`: the IMU keys (`imu_arrays`), or None. `truth`: what came with a rendered recording (any of
-    `NO_TRUTH_KEYS` and `legs_world`, already cut to the T frames); the keys it lacks are `no_truth`'s.
+    `imu`: the IMU keys (`imu_arrays`, or simulated), or None. `truth`: the ground truth where known (any
+    of `NO_TRUTH_KEYS` and `legs_world`, already cut to the T frames); the keys it lacks are `no_truth`'s.
     `source`: provenance (a dict or JSON). Not validated here: `save_session` validates."""
     timestamps = np.asarray(timestamps, np.float64)
     n = timestamps.shape[0]

@@ -28,6 +28,13 @@ def rendered():
     return s, render_session(s, RenderConfig(exposure_s=0.0))
 
 
+@pytest.fixture(scope="module")
+def tracker(rendered):
+    """The session's tracker with IMU (one compilation for the tests that share it)."""
+    s, _ = rendered
+    return L.make_tracker(s["template"], s["T_waist_camera"], fps=30.0, T_camera_imu=s["T_camera_imu"])
+
+
 def _source(s, r):
     return ArraySource(
         r["colour"],
@@ -120,11 +127,10 @@ def test_a_run_gives_the_streaming_trackers_frames(rendered, tmp_path):
     assert len(np.load(written["track"])["time"]) == n and written["bvh"].is_file()
 
 
-def test_a_session_source_gives_push_markers(rendered):
+def test_a_session_source_gives_push_markers(rendered, tracker):
     """A session (markers tracked already) through the runtime: `push_markers` by hand with each frame's
     IMU samples since the frame before."""
     s, _ = rendered
-    tracker = L.make_tracker(s["template"], s["T_waist_camera"], fps=30.0, T_camera_imu=s["T_camera_imu"])
     collect = Collect()
     with live.LiveRun(live.SessionSource(s), tracker, sinks=[collect]) as run:
         run.run()
@@ -157,10 +163,8 @@ class Failing(Collect):
             raise self.error
 
 
-def test_sinks_are_closed_when_the_run_raises_or_is_stopped(rendered):
-    s, _ = rendered
-    tracker = L.make_tracker(s["template"], s["T_waist_camera"], fps=30.0)
-    session = {k: v for k, v in s.items() if k not in ("imu_time", "gyro", "accel", "T_camera_imu")}
+def test_sinks_are_closed_when_the_run_raises_or_is_stopped(rendered, tracker):
+    session, _ = rendered
     before, failing, after, recorder = (
         Collect(),
         Failing(RuntimeError("receiver gone")),
@@ -181,9 +185,8 @@ def test_sinks_are_closed_when_the_run_raises_or_is_stopped(rendered):
     assert run.interrupted and stopping.closed == 1 and len(recorder.result["time"]) == 3
 
 
-def test_a_run_refuses_what_it_cannot_run(rendered):
+def test_a_run_refuses_what_it_cannot_run(rendered, tracker):
     s, _ = rendered
-    tracker = L.make_tracker(s["template"], s["T_waist_camera"], fps=30.0)
     source = live.SessionSource(s)
     with pytest.raises(ValueError, match="tracker: give a llt_jax.Tracker"):
         live.LiveRun(source, tracker, calibration=live.GuidedCalibration(10))

@@ -98,7 +98,7 @@ class Recorder:
         run = self._run
         tracker = run.tracker.tracker
         markers, visible, normals = (np.stack([k[i] for k in self.kept]) for i in (1, 2, 3))
-        session = session_format.tracked_session(
+        session = session_format.make_session(
             fps=run.fps,
             timestamps=np.asarray([k[0] for k in self.kept], np.float64),
             markers=markers,

@@ -20,7 +20,7 @@ from llt_jax import live, mount_transform, vision
 from llt_jax._markers import MarkerColour
 from llt_jax.live import fps_guess
 from llt_jax.recording import Frame, open_recording
-from llt_jax.session import NO_TRUTH_KEYS, imu_arrays, tracked_session
+from llt_jax.session import NO_TRUTH_KEYS, imu_arrays, make_session
 
 Progress = Callable[[Iterable[Frame], int | None], Iterable[Frame]]
 """Wraps the frames as they are read (a progress bar); gets the number of frames where it is known."""
@@ -160,7 +160,7 @@ def session_from_recording(
         "template": calibration,
         "from": json.loads(str(truth.get("source", "{}"))) if truth else {},
     }
-    session = tracked_session(
+    session = make_session(
         fps=fps,
         timestamps=t[keep],
         markers=tracked.markers[keep],

@@ -31,6 +31,7 @@ from llt_jax.session import READABLE_VERSIONS as READABLE_VERSIONS
 from llt_jax.session import has_imu as has_imu
 from llt_jax.session import json_safe as json_safe
 from llt_jax.session import load_session as load_session
+from llt_jax.session import make_session
 from llt_jax.session import save_session as save_session
 from llt_jax.session import to_json as to_json
 from llt_jax.session import validate_session as validate_session
@@ -79,18 +80,8 @@ def build_session(
         provenance["imu"] = dataclasses.asdict(imu)
     if rest_until is not None:
         provenance["standing_start_s"] = float(rest_until)
-    session = {
-        "format_version": np.asarray(FORMAT_VERSION, np.int32),
-        "fps": np.asarray(fps, np.float32),
-        "timestamps": np.arange(n, dtype=np.float64) / fps,
-        "markers": obs.markers,
-        "marker_visible": obs.marker_visible,
-        "template": np.asarray(template, np.float32),
-        "floor_normal_camera": obs.floor_normal_camera,
-        "intrinsics": np.asarray(rig.intrinsics, np.float32),
-        "image_size": np.asarray(rig.image_size, np.int32),
-        "depth_range": np.asarray(rig.depth_range, np.float32),
-        "T_waist_camera": np.asarray(rig.T_waist_camera, np.float32),
+    timestamps = np.arange(n, dtype=np.float64) / fps
+    truth = {
         "T_world_waist": T_world_waist,
         "T_world_foot": np.asarray(motion.T_world_foot, np.float32),
         "labels": labels,
@@ -98,17 +89,30 @@ def build_session(
         "label_heading": np.asarray("smoothed" if smoothing_window > 1 else "raw"),
         "segment": np.asarray(motion.segment, np.int8),
         "subject": np.asarray(to_json(dict(motion.subject))),
-        "source": np.asarray(to_json(provenance)),
     }
     legs_world = getattr(motion, "legs_world", None)
     if legs_world is not None:
-        session["legs_world"] = np.asarray(legs_world, np.float32)
+        truth["legs_world"] = np.asarray(legs_world, np.float32)
+    samples = None
     if imu is not None:
         imu_rng = np.random.default_rng(rng.integers(2**63))
         T_world_camera = T_world_waist.astype(np.float64) @ np.asarray(rig.T_waist_camera, np.float64)
-        session.update(
-            simulate_imu(T_world_camera, session["timestamps"], imu_rng, imu, rest_until=rest_until)
-        )
+        samples = simulate_imu(T_world_camera, timestamps, imu_rng, imu, rest_until=rest_until)
+    session = make_session(
+        fps=fps,
+        timestamps=timestamps,
+        markers=obs.markers,
+        marker_visible=obs.marker_visible,
+        floor_normal_camera=obs.floor_normal_camera,
+        template=template,
+        intrinsics=rig.intrinsics,
+        image_size=rig.image_size,
+        depth_range=rig.depth_range,
+        T_waist_camera=rig.T_waist_camera,
+        source=provenance,
+        imu=samples,
+        truth=truth,
+    )
     validate_session(session, name="build_session")
     return session
 
