@@ -3,9 +3,10 @@
 Markers on the shoes -> foot poses (`fit_feet`) -> features -> Lower Limb Transformer -> egocentric
 velocity and turn -> integrated trunk trajectory. Batching: geometry broadcasts over leading axes.
 The camera model and the marker layout are host-side NumPy descriptions shared by every stage.
-Five namespaces load on first use: `llt_jax.vision` (OpenCV front end), `llt_jax.recording` (RGB-D
-recordings, RealSense), `llt_jax.checkpoint` (Orbax checkpoint I/O), `llt_jax.session` (the session
-format) and `llt_jax.live` (the live runtime: source -> calibration -> streaming tracker -> sinks).
+Six namespaces load on first use: `llt_jax.vision` (OpenCV front end), `llt_jax.recording` (RGB-D
+recordings, RealSense), `llt_jax.checkpoint` (Orbax checkpoint I/O), `llt_jax.outputs` (the VR outputs:
+VMC, VRChat, VirtualMotionTracker, JSON over UDP and WebSocket), `llt_jax.session` (the session format)
+and `llt_jax.live` (the live runtime: source -> calibration -> streaming tracker -> sinks).
 """
 
 from kinematics._geometry import floor_frame as floor_frame
@@ -22,7 +23,9 @@ from kinematics._geometry import safe_normalize as safe_normalize
 from kinematics._geometry import wrap_angle as wrap_angle
 from kinematics._geometry import yaw_of as yaw_of
 
+from . import stages as stages
 from ._batch import track_batch as track_batch
+from ._build import make_tracker as make_tracker
 from ._cache import enable_compilation_cache as enable_compilation_cache
 from ._camera import CAMERA_FPS as CAMERA_FPS
 from ._camera import DEFAULT_MOUNT as DEFAULT_MOUNT
@@ -51,6 +54,7 @@ from ._metrics import combine_trajectories as combine_trajectories
 from ._metrics import trajectory_metrics as trajectory_metrics
 from ._model import LLTConfig as LLTConfig
 from ._model import LowerLimbTransformer as LowerLimbTransformer
+from ._model import ModelInputs as ModelInputs
 from ._model import init_model as init_model
 from ._model import load_model as load_model
 from ._procrustes import FootFit as FootFit
@@ -64,21 +68,23 @@ from ._tracker import Tracker as Tracker
 from ._tracker import TrackerFrame as TrackerFrame
 from ._tracker import TrackerState as TrackerState
 from ._tracker import init_state as init_state
-from ._tracker import make_tracker as make_tracker
-from ._tracker import resampling as resampling
 from ._tracker import tracker_step as tracker_step
 from ._trajectory import integrate_labels as integrate_labels
+from ._trajectory import integrate_labels_np as integrate_labels_np
+from ._trajectory import integrate_path as integrate_path
 from ._trajectory import labels_from_trajectory as labels_from_trajectory
 from ._trajectory import smooth_heading as smooth_heading
+from .stages import resampling as resampling
+from .stages import slot_rule as slot_rule
 
 __version__ = "0.1.0"
 
-# The OpenCV front end, the recording readers, the checkpoint I/O, the session format and the live
-# runtime load on first use, so that `import llt_jax` loads no OpenCV, RealSense or Orbax:
-# `llt_jax.vision.track_frame`, `llt_jax.recording.open_recording`, `llt_jax.checkpoint.restore_params`,
-# `llt_jax.session.load_session`, `llt_jax.live.LiveRun`, and the recording names below as
-# `llt_jax.Frame` etc.
-_LAZY_MODULES = ("vision", "recording", "checkpoint", "session", "live")
+# The OpenCV front end, the recording readers, the checkpoint I/O, the VR outputs, the session format and
+# the live runtime load on first use, so that `import llt_jax` loads no OpenCV, RealSense, Orbax,
+# python-osc or websockets: `llt_jax.vision.track_frame`, `llt_jax.recording.open_recording`,
+# `llt_jax.checkpoint.restore_params`, `llt_jax.outputs.open_outputs`, `llt_jax.session.load_session`,
+# `llt_jax.live.LiveRun`, and the recording names below as `llt_jax.Frame` etc.
+_LAZY_MODULES = ("vision", "recording", "checkpoint", "outputs", "session", "live")
 _LAZY_NAMES = {
     "Frame": "recording",
     "FrameSource": "recording",

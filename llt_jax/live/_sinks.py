@@ -19,8 +19,9 @@ from .._tracker import TrackerFrame
 
 
 class OutputsSink:
-    """Every tracked frame to the VR outputs of `urls` (`vmc://`, `vrchat://`, `vmt://`, `udp://`,
-    `ws://`; see `open_outputs`), opened with the tracker's leg chain at the first tracked frame."""
+    """Every tracked frame to the VR outputs of `urls` (`llt_jax.outputs.open_outputs`: `vmc://`,
+    `vrchat://`, `vmt://`, `udp://`, `ws://`, any registered protocol), opened with the tracker's leg chain
+    at the first tracked frame."""
 
     def __init__(self, urls: Sequence[str]):
         self.urls = list(urls)
@@ -34,8 +35,7 @@ class OutputsSink:
         if out is None:
             return
         if self.outputs is None:
-            # TODO(outputs move): from llt_jax.outputs once the VR outputs move there (the lead merges it)
-            from training.app.outputs import open_outputs
+            from ..outputs import open_outputs
 
             self.outputs = open_outputs(self.urls, self._run.tracker.tracker.skeleton)
         self.outputs.send(index, out)
