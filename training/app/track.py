@@ -1,9 +1,9 @@
 """Running the tracker over a session and writing what `llt track` and `llt demo` produce.
 
 `track_session` runs `llt_jax`'s tracker over a session's markers (the batch version), `stream_session`
-frame by frame through the live runtime (`llt_jax.live`) into its sinks (live output); `write_track` writes the estimated trajectory and joint angles
-(`track.npz`), the avatar (`avatar.bvh`), the evaluation against ground truth where the session has it
-(`evaluation.json`, plots) and the video (`track.mp4`).
+frame by frame through the live runtime (`llt_jax.live`) into its sinks (live output); `write_track`
+writes the estimated trajectory and joint angles (`track.npz`), the avatar (`avatar.bvh`), the evaluation
+against ground truth where the session has it (`evaluation.json`, plots) and the video (`track.mp4`).
 """
 
 from __future__ import annotations
