@@ -7,10 +7,11 @@ The camera model and the marker layout are host-side NumPy descriptions shared b
 The top level holds what a user of the method needs; the rest is grouped in namespaces: `llt_jax.camera`
 (rig, mount, intrinsics, projection), `llt_jax.markers` (the layout, its colours and indices),
 `llt_jax.metrics` (the evaluation figures), `llt_jax.model` (the LLT), `llt_jax.imu` (IMU packing and
-fusion), `llt_jax.stages` (the tracker's stages); the geometry is `kinematics.geometry`. Four namespaces
+fusion), `llt_jax.stages` (the tracker's stages); the geometry is `kinematics.geometry`. Six namespaces
 load on first use: `llt_jax.vision` (OpenCV front end), `llt_jax.recording` (RGB-D recordings, RealSense),
-`llt_jax.checkpoint` (Orbax checkpoint I/O) and `llt_jax.outputs` (the VR outputs: VMC, VRChat,
-VirtualMotionTracker, JSON over UDP and WebSocket).
+`llt_jax.checkpoint` (Orbax checkpoint I/O), `llt_jax.outputs` (the VR outputs: VMC, VRChat,
+VirtualMotionTracker, JSON over UDP and WebSocket), `llt_jax.session` (the session format) and
+`llt_jax.live` (the live runtime: source -> calibration -> streaming tracker -> sinks).
 """
 
 from . import camera as camera
@@ -63,11 +64,12 @@ from .stages import slot_rule as slot_rule
 
 __version__ = "0.1.0"
 
-# The OpenCV front end, the recording readers, the checkpoint I/O and the VR outputs load on first use, so
-# that `import llt_jax` loads no OpenCV, RealSense, Orbax, python-osc or websockets:
-# `llt_jax.vision.track_frame`, `llt_jax.recording.open_recording`, `llt_jax.checkpoint.restore_params`,
-# `llt_jax.outputs.open_outputs`, and the recording names below as `llt_jax.Frame` etc.
-_LAZY_MODULES = ("vision", "recording", "checkpoint", "outputs")
+# The OpenCV front end, the recording readers, the checkpoint I/O, the VR outputs, the session format and
+# the live runtime load on first use, so that `import llt_jax` loads no OpenCV, RealSense, Orbax,
+# python-osc or websockets: `llt_jax.vision.track_frame`, `llt_jax.recording.open_recording`,
+# `llt_jax.checkpoint.restore_params`, `llt_jax.outputs.open_outputs`, `llt_jax.session.load_session`,
+# `llt_jax.live.LiveRun`, and the recording names below as `llt_jax.Frame` etc.
+_LAZY_MODULES = ("vision", "recording", "checkpoint", "outputs", "session", "live")
 _LAZY_NAMES = {
     "Frame": "recording",
     "FrameSource": "recording",

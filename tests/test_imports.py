@@ -15,15 +15,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 WALKED = ("training", "benchmarks", "notebooks", "scripts", "examples", "llt_jax", "kinematics")
 OURS = ("llt_jax", "kinematics", "training")
 
-# TODO: issue 24 moves: these files are being moved or rewritten in other branches; each still imports a
-# private module of another package. Empty this list as they land.
+# The one file allowed to import another package's private module, and why.
 ALLOWED = {
-    "training/app/live.py",
-    "training/app/commands/live.py",
-    "training/app/commands/track.py",
-    "training/app/recording_session.py",
-    "training/app/track.py",
-    "training/data/session.py",
     # This benchmark patches the model's internals (`_model.Block.__call__`) to time latency ideas.
     "benchmarks/model_ideas.py",
 }
