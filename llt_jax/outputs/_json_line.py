@@ -14,26 +14,15 @@ w-first; `fit` is 2 for a 3D fit, 1 for a planar fit, 0 when the foot is extrapo
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Sequence
 
 import numpy as np
 
 from kinematics.geometry_np import quat_from_matrix
 
+from ..session import json_safe
+
 SCHEMA = "llt-jax/avatar/1"
-
-
-def _finite_or_null(value):
-    """`value` with every non-finite float as None (JSON null), which every parser (Unity's too) reads;
-    the same rule as `training.data.session.json_safe`, which this package may not import."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite_or_null(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite_or_null(v) for v in value]
-    return value
 
 
 def frame_message(frame: int, out, joint_names: Sequence[str]) -> dict:
@@ -70,6 +59,6 @@ def frame_message(frame: int, out, joint_names: Sequence[str]) -> dict:
 def json_line(frame: int, out, joint_names: Sequence[str]) -> bytes:
     """`frame_message` as one UTF-8 JSON line (non-finite numbers as null)."""
     text = json.dumps(
-        _finite_or_null(frame_message(frame, out, joint_names)), separators=(",", ":"), allow_nan=False
+        json_safe(frame_message(frame, out, joint_names)), separators=(",", ":"), allow_nan=False
     )
     return (text + "\n").encode()
