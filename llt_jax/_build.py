@@ -108,7 +108,7 @@ def make_tracker(
         when None.
       model: `(apply_fn, params, config)` from `load_model`; the shipped model when None.
       ik_iterations: Levenberg-Marquardt steps per frame after the warm start (`stages.LegIk`).
-      model_fps: the rate the model was trained at (`llt_jax.CAMERA_FPS`, the shipped model's, by
+      model_fps: the rate the model was trained at (`llt_jax.camera.CAMERA_FPS`, the shipped model's, by
         default). Data at another rate (15, 25, 60 fps for a 30 fps model; `resampling`) is resampled to it
         in the window: each slot at the model's rate is interpolated from the two frames around it (taken
         from the nearer one where only that one saw the foot). The slots follow the nominal `fps`, frame

@@ -15,7 +15,7 @@ from training.sim.footsteps import HEEL_X, TOE_X, plan_footsteps
 from training.sim.gait_stats import measure_gait
 from training.sim.subject import cadence, sample_subject
 
-FPS = 30.0  # the simulator's default rate (llt_jax.CAMERA_FPS)
+FPS = 30.0  # the simulator's default rate (llt_jax.camera.CAMERA_FPS)
 
 
 @pytest.fixture(scope="module")

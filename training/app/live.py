@@ -93,7 +93,7 @@ def status_printer(stream) -> Callable[[str], None]:
 
 def mount_from_floor(up_camera: np.ndarray, forward_m: float, roll_deg: float) -> tuple[float, float]:
     """(pitch_down_deg, roll_deg) of a camera whose standing up direction is `up_camera` (3,) on an upright
-    waist (`llt_jax.mount_transform`: up in camera axes is (-cos p sin r, -cos p cos r, -sin p)). The pitch
+    waist (`llt_jax.camera.mount_transform`: up in camera axes is (-cos p sin r, -cos p cos r, -sin p)). The pitch
     is measured; the roll only where the camera looks less than 75 degrees down (nearer straight down a
     turn about the optical axis hardly moves gravity in the image): else `roll_deg` is kept."""
     up = np.asarray(up_camera, np.float64)

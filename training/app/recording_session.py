@@ -16,7 +16,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from llt_jax import live, mount_transform, vision
+from llt_jax import live, vision
+from llt_jax.camera import mount_transform
 from llt_jax.live import fps_guess
 from llt_jax.markers import MarkerColour
 from llt_jax.recording import Frame, open_recording
