@@ -17,12 +17,11 @@ demo: $(STAMP)
 	$(VENV)/bin/llt demo
 
 # The notebooks run top to bottom (nbmake) in a pytest run of their own: tests/conftest.py's settings
-# (x64, forced host devices, Agg backend, the run's compilation cache) are for the suite, not for a
-# notebook's kernel. They run two at a time, one per core, as the suite does.
+# (x64, forced host devices, Agg backend) are for the suite, not for a notebook's kernel.
 test: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m pytest -n 2 --dist loadfile tests
-	$(PY) -m pytest --nbmake -n 2 notebooks -q
+	$(PY) -m pytest --nbmake notebooks -q
 
 lint: $(STAMP)
 	$(PY) -m ruff check .

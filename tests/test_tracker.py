@@ -50,12 +50,11 @@ def test_stream_equals_batch_and_compiles_once(session, tracker):
     times = session["timestamps"] - session["timestamps"][0]
     compiles = []
 
-    def count(event, *duration, **kwargs):  # a compilation, or its load from the run's cache (conftest)
-        if "backend_compile" in event or event == "/jax/compilation_cache/cache_hits":
+    def count(event, duration, **kwargs):
+        if "backend_compile" in event:
             compiles.append(event)
 
     jax.monitoring.register_event_duration_secs_listener(count)
-    jax.monitoring.register_event_listener(count)
     try:
         _stream(tracker, *(a[:3] for a in args), times[:3])
         first = len(compiles)
@@ -63,7 +62,6 @@ def test_stream_equals_batch_and_compiles_once(session, tracker):
         assert first >= 1 and len(compiles) == first, "tracker_step compiled again after its first frame"
     finally:
         jax.monitoring.unregister_event_duration_listener(count)
-        jax.monitoring.unregister_event_listener(count)
     batch = L.track_batch(tracker, *args, session["timestamps"])
     np.testing.assert_allclose(stream.labels, batch.labels, atol=2e-5)
     np.testing.assert_allclose(stream.T_world_waist, batch.T_world_waist, atol=1e-4)
@@ -311,14 +309,7 @@ def test_the_step_compiles_once_in_a_plain_process(tmp_path):
     import subprocess
     import sys
 
-    suite = (
-        "XLA_FLAGS",
-        "JAX_ENABLE_X64",
-        "LLT_JAX_CACHE",
-        "JAX_COMPILATION_CACHE_DIR",
-        "LLT_TEST_XLA_CACHE",
-    )
-    env = {k: v for k, v in os.environ.items() if k not in suite}
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_ENABLE_X64", "LLT_JAX_CACHE")}
     env["LLT_JAX_CACHE_DIR"] = str(tmp_path / "cache")
     done = subprocess.run(
         [sys.executable, "-c", _COMPILE_COUNT], capture_output=True, text=True, env=env, timeout=600

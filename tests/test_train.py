@@ -5,13 +5,16 @@ test_train_data, real simulator sessions where the command line reads files.
 
 from __future__ import annotations
 
+import atexit
 import json
 import os
 import pathlib
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 
 import jax
@@ -150,8 +153,16 @@ def session_dir(tmp_path_factory):
     return d
 
 
+_CACHE = {}
+
+
 def _env(devices: int) -> dict[str, str]:
-    env = dict(os.environ)  # with the run's JAX_COMPILATION_CACHE_DIR (conftest): the runs share programs
+    env = dict(os.environ)
+    # The runs of one test compile the same programs: share them through JAX's persistent cache.
+    if "dir" not in _CACHE:
+        _CACHE["dir"] = tempfile.mkdtemp(prefix="llt_jax_cache_")
+        atexit.register(shutil.rmtree, _CACHE["dir"], True)
+    env["JAX_COMPILATION_CACHE_DIR"] = _CACHE["dir"]
     env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
     env["JAX_PLATFORMS"] = "cpu"
     return env
