@@ -17,11 +17,12 @@ demo: $(STAMP)
 	$(VENV)/bin/llt demo
 
 # The notebooks run top to bottom (nbmake) in a pytest run of their own: tests/conftest.py's settings
-# (x64, forced host devices, Agg backend) are for the suite, not for a notebook's kernel.
+# (x64, forced host devices, Agg backend) are for the suite, not for a notebook's kernel. They run two at
+# a time, one per core (02 takes about 170 s, 03 about 100 s, 01 about 85 s).
 test: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m pytest -n 2 --dist loadfile tests
-	$(PY) -m pytest --nbmake notebooks -q
+	$(PY) -m pytest --nbmake -n 2 notebooks -q
 
 lint: $(STAMP)
 	$(PY) -m ruff check .

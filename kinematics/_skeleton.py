@@ -81,8 +81,6 @@ _AXES = {
 _THIGH_FRACTION = 0.245 / 0.491
 ANKLE_HEIGHT_PER_LEG = 0.095 / 0.85  # shod ankle height as a fraction of leg_length
 HIP_DROP = 0.06  # hip joint centres below the waist (belt) origin, metres
-# TODO: issue 24 moves: training/app/live.py still imports the old private names; drop these then.
-_ANKLE_HEIGHT_PER_LEG, _HIP_DROP = ANKLE_HEIGHT_PER_LEG, HIP_DROP
 _HEEL_PER_FOOT = 0.22  # heel behind the ankle, fraction of foot length
 _BALL_PER_FOOT = 0.55  # ball of the foot (toe joint) ahead of the ankle
 

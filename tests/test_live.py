@@ -110,14 +110,13 @@ def test_mount_from_floor_inverts_the_mount(pitch, roll):
 
 def test_body_from_camera_height_inverts_the_template_body():
     import kinematics as kin
-    from kinematics._skeleton import _ANKLE_HEIGHT_PER_LEG, _HIP_DROP
     from training.app import profile as prof
 
     for height in (1.55, 1.8):
         subject = prof.subject_for_height(height)
         skeleton = kin.skeleton_from_subject(subject)
         leg = subject["leg_length"]
-        camera = _HIP_DROP + leg * (1 + _ANKLE_HEIGHT_PER_LEG)  # the waist origin above the floor, standing
+        camera = kin.HIP_DROP + leg * (1 + kin.ANKLE_HEIGHT_PER_LEG)  # the waist origin above the floor, standing
         got, got_subject = live_mod.subject_from_camera_height(camera)
         assert got == pytest.approx(height, rel=1e-6)
         assert got_subject == pytest.approx(subject)

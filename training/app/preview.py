@@ -78,11 +78,6 @@ def preview_camera(
     )
 
 
-# TODO: issue 24 moves: training/app/commands/track.py and commands/live.py still build the preview's camera
-# by this name; they pass a rig (or call `preview_camera`) when they move to the live runtime.
-PreviewCamera = preview_camera
-
-
 @dataclasses.dataclass
 class _Work:
     """What the drawing thread draws next. The colour image and the markers are copies (a camera reuses its

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from training.app.preview import Preview, PreviewCamera
+from training.app.preview import Preview, preview_camera
 
 
 class PreviewSink:
@@ -16,7 +16,7 @@ class PreviewSink:
 
     def __init__(self, intrinsics: np.ndarray, image_size: tuple[int, int], port: int = 8080):
         self.intrinsics, self.image_size = np.asarray(intrinsics), tuple(int(v) for v in image_size)
-        self.preview = Preview(camera=PreviewCamera(self.intrinsics, self.image_size), port=port)
+        self.preview = Preview(camera=preview_camera(self.intrinsics, self.image_size), port=port)
         self.url = self.preview.url
         self._run = None
         self._tracker = None
@@ -32,7 +32,7 @@ class PreviewSink:
                 self._tracker = run.tracker
                 tracker = run.tracker.tracker
                 self.preview.skeleton = tracker.skeleton
-                self.preview.camera = PreviewCamera(
+                self.preview.camera = preview_camera(
                     self.intrinsics, self.image_size, np.asarray(tracker.T_waist_camera)
                 )
             status["latency_ms"] = run.last_ms
